@@ -1,0 +1,181 @@
+"""Unmodelled dynamics and disturbances acting on the true plant (controller-spec §2).
+
+Everything here is off by default (:meth:`Disturbances.none`) and switched on by a scenario:
+
+* first-order motor lag Ω̇ = (Ω_cmd − Ω)/τ_m (τ_m = 0: rotors follow the command instantly);
+* centre-of-mass offset r_cm: thrust acts at −r_cm from the CoM and produces the torque −r_cm × F e3;
+* quadratic drag against the air-relative velocity, d_v = ½ρ C_DA ⊙ |w − v| ⊙ (w − v), with moment
+  r_cp × (Rᵀ d_v) about the CoM;
+* wind w(t): a sum of discrete "1-cosine" gusts (MIL-F-8785C) plus turbulence, a per-axis sum of sines, active in a
+  time window. The paper-mission turbulence is the deterministic three-sine model of the spec; a seeded Dryden
+  turbulence is the same representation with amplitudes from the Dryden spectrum and random phases;
+* body torque disturbance: constant bias plus one sine per axis;
+* impacts: short 1-cosine pulses of body torque and/or inertial force.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+from jax import Array
+
+from quadctl._jax import pytree_dataclass
+
+
+def one_minus_cosine(t: Array, t0: Array, T: Array) -> Array:
+    """Discrete gust shape ½(1 − cos(2π(t − t0)/T)) on [t0, t0 + T], 0 elsewhere; peak 1 at t0 + T/2."""
+    active = (t >= t0) & (t <= t0 + T)
+    return jnp.where(active, 0.5 * (1.0 - jnp.cos(2.0 * jnp.pi * (t - t0) / T)), 0.0)
+
+
+@pytree_dataclass
+class Gusts:
+    """Discrete 1-cosine gusts: start t0 (G,) [s], length T (G,) [s], peak wind V_m (G, 3) [m/s]."""
+
+    t0: Array
+    T: Array
+    V_m: Array
+
+    @staticmethod
+    def none() -> Gusts:
+        return Gusts(t0=jnp.zeros(0), T=jnp.ones(0), V_m=jnp.zeros((0, 3)))
+
+    def __call__(self, t: Array) -> Array:
+        shape = one_minus_cosine(t, self.t0, self.T)
+        return jnp.sum(shape[:, None] * self.V_m, axis=0)
+
+
+@pytree_dataclass
+class Turbulence:
+    """Per-axis sum of sines, Σ_k a_ik sin(2π f_ik t + φ_ik) [m/s], active for t_on ≤ t ≤ t_off."""
+
+    a: Array  # (3, K) [m/s]
+    f: Array  # (3, K) [Hz]
+    phi: Array  # (3, K) [rad]
+    t_on: Array
+    t_off: Array
+
+    @staticmethod
+    def none() -> Turbulence:
+        return Turbulence(a=jnp.zeros((3, 1)), f=jnp.zeros((3, 1)), phi=jnp.zeros((3, 1)), t_on=jnp.asarray(0.0),
+                          t_off=jnp.asarray(0.0))
+
+    @staticmethod
+    def sines(a: list[float], f: list[float], phi: list[float], axis_phase: float, t_on: float,
+              t_off: float) -> Turbulence:
+        """The same sines on every axis i, shifted by ``axis_phase · i`` (spec §2: 1.7 rad)."""
+        a_, f_, p_ = (np.asarray(x, dtype=float) for x in (a, f, phi))
+        phase = p_[None, :] + axis_phase * np.arange(3)[:, None]
+        return Turbulence(a=jnp.asarray(np.tile(a_, (3, 1))), f=jnp.asarray(np.tile(f_, (3, 1))),
+                          phi=jnp.asarray(phase), t_on=jnp.asarray(float(t_on)), t_off=jnp.asarray(float(t_off)))
+
+    @staticmethod
+    def dryden(seed: int, sigma: tuple[float, float, float], length: tuple[float, float, float], airspeed: float,
+               t_on: float, t_off: float, n_modes: int = 32, f_min: float = 0.01, f_max: float = 5.0) -> Turbulence:
+        """Seeded Dryden turbulence by spectral representation.
+
+        Each axis is Σ_k √(2 Φ(ω_k) Δω_k) sin(ω_k t + φ_k) with φ_k uniform on [0, 2π) from ``seed``, ω_k log-spaced
+        in [2π f_min, 2π f_max], and the Dryden longitudinal spectrum Φ(ω) = σ² (2L/πV) / (1 + (Lω/V)²), so the
+        variance approaches σ² (the part of the spectrum inside the band).
+        """
+        rng = np.random.default_rng(seed)
+        w = 2 * np.pi * np.geomspace(f_min, f_max, n_modes + 1)
+        wc, dw = 0.5 * (w[1:] + w[:-1]), np.diff(w)
+        a = np.empty((3, n_modes))
+        for i in range(3):
+            L, s = length[i], sigma[i]
+            psd = s**2 * (2 * L / (np.pi * airspeed)) / (1 + (L * wc / airspeed) ** 2)
+            a[i] = np.sqrt(2 * psd * dw)
+        phi = rng.uniform(0, 2 * np.pi, size=(3, n_modes))
+        return Turbulence(a=jnp.asarray(a), f=jnp.asarray(np.tile(wc / (2 * np.pi), (3, 1))), phi=jnp.asarray(phi),
+                          t_on=jnp.asarray(float(t_on)), t_off=jnp.asarray(float(t_off)))
+
+    def __call__(self, t: Array) -> Array:
+        on = (t >= self.t_on) & (t <= self.t_off)
+        w = jnp.sum(self.a * jnp.sin(2.0 * jnp.pi * self.f * t + self.phi), axis=1)
+        return jnp.where(on, w, 0.0)
+
+
+@pytree_dataclass
+class Impacts:
+    """Short 1-cosine pulses: start t0 (I,) [s], length T (I,) [s], peak body torque (I, 3) [N m] and peak
+    inertial force (I, 3) [N]."""
+
+    t0: Array
+    T: Array
+    torque: Array
+    force: Array
+
+    @staticmethod
+    def none() -> Impacts:
+        return Impacts(t0=jnp.zeros(0), T=jnp.ones(0), torque=jnp.zeros((0, 3)), force=jnp.zeros((0, 3)))
+
+    def __call__(self, t: Array) -> tuple[Array, Array]:
+        shape = one_minus_cosine(t, self.t0, self.T)[:, None]
+        return jnp.sum(shape * self.torque, axis=0), jnp.sum(shape * self.force, axis=0)
+
+
+@pytree_dataclass
+class TorqueDisturbance:
+    """Body torque d(t) = bias + amp ⊙ sin(2π freq t + phase) [N m]."""
+
+    bias: Array
+    amp: Array
+    freq: Array
+    phase: Array
+
+    @staticmethod
+    def none() -> TorqueDisturbance:
+        z = jnp.zeros(3)
+        return TorqueDisturbance(bias=z, amp=z, freq=z, phase=z)
+
+    def __call__(self, t: Array) -> Array:
+        return self.bias + self.amp * jnp.sin(2.0 * jnp.pi * self.freq * t + self.phase)
+
+
+@pytree_dataclass
+class Disturbances:
+    """Everything the true plant has that the nominal model does not (all zero = off).
+
+    Attributes
+    ----------
+    tau_m : motor time constant [s] (0: no lag)
+    r_cm : CoM offset from the geometric centre, body axes [m]
+    r_cp : centre of pressure relative to the CoM, body axes [m]
+    C_DA : drag coefficient × area per inertial axis [m²]
+    rho : air density [kg/m³]
+    gusts, turbulence : wind model [m/s]
+    torque : body torque disturbance [N m]
+    impacts : torque/force pulses
+    """
+
+    tau_m: Array
+    r_cm: Array
+    r_cp: Array
+    C_DA: Array
+    rho: Array
+    gusts: Gusts
+    turbulence: Turbulence
+    torque: TorqueDisturbance
+    impacts: Impacts
+
+    @staticmethod
+    def none() -> Disturbances:
+        z = jnp.zeros(3)
+        return Disturbances(tau_m=jnp.asarray(0.0), r_cm=z, r_cp=z, C_DA=z, rho=jnp.asarray(1.225),
+                            gusts=Gusts.none(), turbulence=Turbulence.none(), torque=TorqueDisturbance.none(),
+                            impacts=Impacts.none())
+
+    def wind(self, t: Array) -> Array:
+        """Wind velocity w(t) in the inertial frame [m/s]."""
+        return self.gusts(t) + self.turbulence(t)
+
+    def external(self, t: Array, v: Array, R: Array, F: Array) -> tuple[Array, Array]:
+        """Inertial force d_v [N] and body torque d_ω [N m] at time t for velocity v, attitude R, thrust F."""
+        v_rel = self.wind(t) - v
+        d_drag = 0.5 * self.rho * self.C_DA * jnp.abs(v_rel) * v_rel
+        tau_imp, f_imp = self.impacts(t)
+        e3 = jnp.array([0.0, 0.0, 1.0])
+        tau_cm = jnp.cross(-self.r_cm, F * e3)
+        tau_aero = jnp.cross(self.r_cp, R.T @ d_drag)
+        return d_drag + f_imp, tau_cm + tau_aero + self.torque(t) + tau_imp

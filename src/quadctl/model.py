@@ -1,0 +1,242 @@
+"""The quadrotor plant of section 2 of the paper: rotors (eqs 3–5), the rigid body on SE(3) (eqs 6–9), the
+controller-side input definition (eq 15, corrected) and the rotor mixer shared by every controller.
+
+Frames (erratum E1): inertial frame z up (ENU), body frame FLU (x forward, y left, z up). Rotor 1 at +x, 2 at +y,
+3 at −x, 4 at −y; rotors 1 and 3 spin clockwise seen from above (erratum E2), so eq (5) row 4 is self-consistent.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import replace
+
+import jax.numpy as jnp
+import numpy as np
+from jax import Array
+
+from quadctl import so3
+from quadctl._jax import pytree_dataclass
+from quadctl.errors import require
+
+#: Gravitational acceleration [m/s²].
+G = 9.81
+
+
+@pytree_dataclass
+class QuadrotorParams:
+    """Physical parameters of one quadrotor (Table 2 of the paper; see ``docs/paper-errata.md`` E22).
+
+    Attributes
+    ----------
+    m : mass [kg]
+    J : inertia matrix about the CoM in body axes [kg m²] (3×3, symmetric positive definite)
+    K_b : rotor thrust factor, f_i = K_b Ω_i² [N s²/rad²] (eq 3)
+    K_d : drag-torque to thrust ratio, τ_i = K_d f_i [m] (eq 4)
+    l : arm length, rotor centre to CoM [m]
+    omega_min, omega_max : rotor speed limits [rad/s] (missing in Table 2, chosen 10 / 110)
+    g : gravitational acceleration [m/s²]
+    """
+
+    m: Array
+    J: Array
+    K_b: Array
+    K_d: Array
+    l: Array
+    omega_min: Array
+    omega_max: Array
+    g: Array
+
+    @staticmethod
+    def paper(I_zz: float = 0.1) -> QuadrotorParams:
+        """Table 2 values: I_xx = I_yy = 0.01, I_zz = 0.1 (or the physical 0.02), m = 1, K_b = 5e-4, l = 0.5,
+        K_d = 0.1, Ω ∈ [10, 110] rad/s (the limits are our choice, E22)."""
+        return make_params(m=1.0, J=np.diag([0.01, 0.01, I_zz]), K_b=5e-4, K_d=0.1, l=0.5,
+                           omega_min=10.0, omega_max=110.0)
+
+    def perturbed(self, mass_scale: float = 1.0, inertia_scale: float = 1.0,
+                  J_offdiag: tuple[float, float, float] = (0.0, 0.0, 0.0), K_b_scale: float = 1.0,
+                  K_d_scale: float = 1.0) -> QuadrotorParams:
+        """A *true* plant that differs from this *nominal* one by the given uncertainty.
+
+        ``J_offdiag`` = (J_xy, J_xz, J_yz) [kg m²] is added symmetrically after scaling the inertia.
+        """
+        jxy, jxz, jyz = J_offdiag
+        off = np.array([[0.0, jxy, jxz], [jxy, 0.0, jyz], [jxz, jyz, 0.0]])
+        return make_params(m=float(self.m) * mass_scale, J=np.asarray(self.J) * inertia_scale + off,
+                           K_b=float(self.K_b) * K_b_scale, K_d=float(self.K_d) * K_d_scale, l=float(self.l),
+                           omega_min=float(self.omega_min), omega_max=float(self.omega_max), g=float(self.g))
+
+    def with_(self, **changes: object) -> QuadrotorParams:
+        """Copy with fields replaced (arrays are converted)."""
+        return replace(self, **{k: jnp.asarray(v, dtype=float) for k, v in changes.items()})
+
+
+def make_params(m: float, J: np.ndarray, K_b: float, K_d: float, l: float, omega_min: float, omega_max: float,
+                g: float = G, prefix: str = "plant") -> QuadrotorParams:
+    """Validate and build :class:`QuadrotorParams`; errors name ``prefix.field`` and the allowed range."""
+    J = np.asarray(J, dtype=float)
+    require(np.isfinite(m) and m > 0, f"{prefix}.mass", m, "must be a finite number > 0 kg")
+    require(J.shape == (3, 3), f"{prefix}.inertia", J.shape, "must be a 3×3 matrix")
+    require(bool(np.all(np.isfinite(J))) and np.allclose(J, J.T, atol=1e-12), f"{prefix}.inertia", J.tolist(),
+            "must be finite and symmetric")
+    eig = np.linalg.eigvalsh(J)
+    require(eig.min() > 0, f"{prefix}.inertia", J.tolist(), "must be positive definite (all principal moments > 0)")
+    if eig[2] > eig[0] + eig[1] + 1e-12:
+        warnings.warn(f"{prefix}.inertia: principal moments {eig.round(5).tolist()} violate the triangle inequality "
+                      "I3 ≤ I1 + I2 (physically impossible; the paper's Table 2 value I_zz = 0.1 does this)",
+                      stacklevel=2)
+    require(np.isfinite(K_b) and K_b > 0, f"{prefix}.K_b", K_b, "must be > 0 N s²/rad²")
+    require(np.isfinite(K_d) and K_d > 0, f"{prefix}.K_d", K_d, "must be > 0 m")
+    require(np.isfinite(l) and l > 0, f"{prefix}.arm_length", l, "must be > 0 m")
+    require(np.isfinite(omega_min) and omega_min >= 0, f"{prefix}.omega_min", omega_min, "must be ≥ 0 rad/s")
+    require(np.isfinite(omega_max) and omega_max > omega_min, f"{prefix}.omega_max", omega_max,
+            f"must be > omega_min = {omega_min} rad/s")
+    require(np.isfinite(g) and g > 0, f"{prefix}.g", g, "must be > 0 m/s²")
+    t_w = 4 * K_b * omega_max**2 / (m * g)
+    require(t_w > 1.0, f"{prefix}.omega_max", omega_max,
+            f"rotors cannot lift the vehicle: thrust/weight = {t_w:.3f}, need omega_max > "
+            f"{np.sqrt(m * g / (4 * K_b)):.2f} rad/s")
+    f = lambda x: jnp.asarray(x, dtype=float)  # noqa: E731
+    return QuadrotorParams(m=f(m), J=f(J), K_b=f(K_b), K_d=f(K_d), l=f(l), omega_min=f(omega_min),
+                           omega_max=f(omega_max), g=f(g))
+
+
+# --------------------------------------------------------------------------------------------------------------
+# Rotors and allocation (eqs 3–5, 15)
+# --------------------------------------------------------------------------------------------------------------
+
+
+def allocation_matrix(p: QuadrotorParams) -> Array:
+    """A of eq (5): [F, τ_p, τ_q, τ_r] = A [f1, f2, f3, f4]."""
+    l, K_d = p.l, p.K_d
+    z = 0.0 * l
+    return jnp.stack([
+        jnp.stack([1.0 + z, 1.0 + z, 1.0 + z, 1.0 + z]),
+        jnp.stack([z, l, z, -l]),
+        jnp.stack([-l, z, l, z]),
+        jnp.stack([K_d, -K_d, K_d, -K_d]),
+    ])
+
+
+def allocation_inverse(F: Array, tau: Array, p: QuadrotorParams) -> Array:
+    """A⁻¹ of eq (5) in closed form: rotor forces f [N] for thrust F [N] and body torque τ [N m]."""
+    a, b, c = F / 4.0, 1.0 / (2.0 * p.l), tau[2] / (4.0 * p.K_d)
+    return jnp.stack([a - tau[1] * b + c, a + tau[0] * b - c, a + tau[1] * b + c, a - tau[0] * b - c])
+
+
+def rotor_thrusts(Omega: Array, p: QuadrotorParams) -> Array:
+    """f_i = K_b Ω_i² (eq 3) [N]."""
+    return p.K_b * Omega * Omega
+
+
+def body_wrench(Omega: Array, p: QuadrotorParams) -> tuple[Array, Array]:
+    """Total thrust F [N] and body torque τ [N m] produced by rotor speeds Ω (eqs 3–5)."""
+    w = allocation_matrix(p) @ rotor_thrusts(Omega, p)
+    return w[0], w[1:]
+
+
+def input_matrix(l: Array) -> Array:
+    """M_u of the corrected eq (15): u = [u_v; u_ω] = M_u [Ω1², Ω2², Ω3², Ω4²] (erratum E4)."""
+    z = 0.0 * l
+    return jnp.stack([
+        jnp.stack([1.0 + z, 1.0 + z, 1.0 + z, 1.0 + z]),
+        jnp.stack([z, l, z, -l]),
+        jnp.stack([-l, z, l, z]),
+        jnp.stack([1.0 + z, -1.0 + z, 1.0 + z, -1.0 + z]),
+    ])
+
+
+def u_to_omega2(u: Array, l: Array) -> Array:
+    """M_u⁻¹ in closed form: squared rotor speeds [rad²/s²] for u = [u_v, u_p, u_q, u_r]."""
+    c, b, y = u[0] / 4.0, 1.0 / (2.0 * l), u[3] / 4.0
+    return jnp.stack([c - u[2] * b + y, c + u[1] * b - y, c + u[2] * b + y, c - u[1] * b - y])
+
+
+def input_gains(p: QuadrotorParams) -> Array:
+    """B = diag(K_b, K_b, K_b K_d): τ = B u_ω; and F = K_b u_v (eq 15 corrected, E4)."""
+    return jnp.stack([p.K_b, p.K_b, p.K_b * p.K_d])
+
+
+def wrench_to_u(F: Array, tau: Array, p: QuadrotorParams) -> Array:
+    """Controller input u = [u_v, u_ω] for a desired thrust F [N] and torque τ [N m] under model ``p``."""
+    return jnp.concatenate([jnp.atleast_1d(F / p.K_b), tau / input_gains(p)])
+
+
+def u_to_wrench(u: Array, p: QuadrotorParams) -> tuple[Array, Array]:
+    """Thrust F [N] and torque τ [N m] that input u produces under model ``p``."""
+    return p.K_b * u[0], input_gains(p) * u[1:]
+
+
+def hover_speed(p: QuadrotorParams) -> Array:
+    """Rotor speed at hover Ω_h = √(m g / 4K_b) [rad/s]."""
+    return jnp.sqrt(p.m * p.g / (4.0 * p.K_b))
+
+
+def mix(u: Array, p: QuadrotorParams) -> tuple[Array, Array]:
+    """Rotor mixer with roll/pitch priority and air-mode (controller-spec §1.5), in Ω² space.
+
+    1. Split Ω² = M_u⁻¹u into collective c = u_v/4, roll/pitch part δ_rp and yaw part δ_y.
+    2. If span(δ_rp) exceeds Ω²max − Ω²min, scale δ_rp down to fit and drop yaw.
+    3. Otherwise keep the largest k ∈ [0, 1] with span(δ_rp + k δ_y) ≤ Ω²max − Ω²min (exact, not bisection:
+       the span is a maximum of 16 affine functions of k).
+    4. Clip the collective to [Ω²min − min δ, Ω²max − max δ]: raised or lowered when needed (air-mode).
+    5. Ω = √Ω².
+
+    Returns ``(Omega_cmd [rad/s], u_applied)``: the adaptation laws use the applied input (spec §1.5).
+    """
+    lo, hi = p.omega_min**2, p.omega_max**2
+    S = hi - lo
+    c = u[0] / 4.0
+    b = 1.0 / (2.0 * p.l)
+    d_rp = jnp.stack([-u[2] * b, u[1] * b, u[2] * b, -u[1] * b])
+    d_y = u[3] / 4.0 * jnp.array([1.0, -1.0, 1.0, -1.0])
+    span_rp = jnp.max(d_rp) - jnp.min(d_rp)
+    scale = jnp.where(span_rp > S, S / jnp.maximum(span_rp, 1e-300), 1.0)
+    d_rp = d_rp * scale
+    da = d_rp[:, None] - d_rp[None, :]
+    db = d_y[:, None] - d_y[None, :]
+    k_pair = jnp.where(db > 1e-300, (S - da) / jnp.where(db > 1e-300, db, 1.0), jnp.inf)
+    k = jnp.clip(jnp.min(k_pair), 0.0, 1.0)
+    k = jnp.where(span_rp > S, 0.0, k)
+    d = d_rp + k * d_y
+    c = jnp.clip(c, lo - jnp.min(d), hi - jnp.max(d))
+    w2 = jnp.clip(c + d, lo, hi)
+    return jnp.sqrt(w2), input_matrix(p.l) @ w2
+
+
+# --------------------------------------------------------------------------------------------------------------
+# Rigid body (eqs 6–9)
+# --------------------------------------------------------------------------------------------------------------
+
+
+@pytree_dataclass
+class State:
+    """Vehicle state: position p [m] and velocity v [m/s] in the inertial frame (z up), attitude R ∈ SO(3)
+    (body → inertial), body rate ω [rad/s], rotor speeds Ω [rad/s] (state of the motor lag)."""
+
+    p: Array
+    v: Array
+    R: Array
+    omega: Array
+    Omega: Array
+
+    @staticmethod
+    def hover(p: QuadrotorParams, position: Array | None = None, R: Array | None = None) -> State:
+        """At rest at ``position`` with attitude R (identity), rotors at hover speed."""
+        return State(p=jnp.zeros(3) if position is None else jnp.asarray(position, dtype=float),
+                     v=jnp.zeros(3), R=jnp.eye(3) if R is None else jnp.asarray(R, dtype=float),
+                     omega=jnp.zeros(3), Omega=jnp.full(4, hover_speed(p)))
+
+
+def rigid_body_derivative(x: State, F: Array, tau: Array, f_ext: Array, tau_ext: Array,
+                          p: QuadrotorParams) -> tuple[Array, Array, Array, Array]:
+    """(ṗ, v̇, Ṙ, ω̇) of eqs (6)–(9) with thrust F along b3, body torque τ, inertial force d_v and body torque d_ω.
+
+    ṗ = v (6);  m v̇ = −m g e3 + F R e3 + d_v (7);  Ṙ = R ω^ (8, dot restored: E3);  J ω̇ + ω × Jω = τ + d_ω (9).
+    """
+    e3 = jnp.array([0.0, 0.0, 1.0])
+    v_dot = -p.g * e3 + (F * (x.R @ e3) + f_ext) / p.m
+    R_dot = x.R @ so3.hat(x.omega)
+    Jw = p.J @ x.omega
+    omega_dot = jnp.linalg.solve(p.J, tau + tau_ext - jnp.cross(x.omega, Jw))
+    return x.v, v_dot, R_dot, omega_dot

@@ -1,0 +1,294 @@
+"""The closed-loop simulator: true plant + disturbances + sensors + a controller, under JAX.
+
+* Physics: fixed-step RK4 on (p, v, R ∈ R³ˣ³, ω, Ω) at ``dt`` (1 ms default); after each step R is pulled back
+  onto SO(3) by one Newton–Schulz polar step (``so3.orthonormalize``), which keeps ‖RᵀR − I‖ at round-off.
+* Control: every ``n_sub`` physics steps (``control_dt = n_sub·dt``), zero-order hold of the rotor command.
+* Ground (position mode): if z < 0 then z = 0, v_z = max(v_z, 0), v_xy = 0 (spec §1.7).
+* Exit status: the run never raises inside the loop. Each control period checks the new state; on NaN/inf,
+  leaving SO(3), divergence or a crash the state is frozen, the status and time are recorded, and the data up to
+  that moment are kept.
+
+The rollout is one ``lax.scan`` over control periods (an inner ``fori_loop`` over physics steps), so it can be
+``jit``-ed, ``vmap``-ed over vehicles and differentiated. :func:`simulate` drives it from Python in chunks of one
+simulated second to show progress; :func:`rollout` is the pure function for batches and gradients.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from enum import IntEnum
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import Array
+
+from quadctl import model, so3
+from quadctl._jax import pytree_dataclass, static
+from quadctl.controllers.base import Controller
+from quadctl.disturbances import Disturbances
+from quadctl.errors import ConfigError
+from quadctl.model import QuadrotorParams, State
+
+#: ‖RᵀR − I‖_max above which the state is declared off SO(3).
+SO3_TOLERANCE = 1e-6
+#: Distance from the origin [m] above which a run is declared diverged.
+MAX_DISTANCE = 1e3
+#: Speed [m/s] above which a run is declared diverged.
+MAX_SPEED = 100.0
+#: Body rate [rad/s] above which a run is declared diverged.
+MAX_RATE = 200.0
+#: Vertical speed at ground contact [m/s] above which the vehicle has crashed.
+CRASH_SPEED = 2.0
+#: Tilt [rad] at ground contact above which the vehicle has crashed.
+CRASH_TILT = math.radians(60.0)
+
+
+class ExitStatus(IntEnum):
+    """How a run ended. ``RUNNING`` becomes ``COMPLETED`` when the last step is reached."""
+
+    RUNNING = 0
+    DIVERGED = 1
+    NAN = 2
+    LEFT_SO3 = 3
+    CRASHED = 4
+    COMPLETED = 5
+
+    def describe(self) -> str:
+        return {
+            ExitStatus.RUNNING: "running",
+            ExitStatus.COMPLETED: "completed",
+            ExitStatus.DIVERGED: f"diverged (|p| > {MAX_DISTANCE:g} m, |v| > {MAX_SPEED:g} m/s or "
+                                 f"|ω| > {MAX_RATE:g} rad/s)",
+            ExitStatus.NAN: "NaN or inf in the state",
+            ExitStatus.LEFT_SO3: f"attitude left SO(3) (|RᵀR − I| > {SO3_TOLERANCE:g})",
+            ExitStatus.CRASHED: f"crashed (ground contact faster than {CRASH_SPEED:g} m/s or tilted more than "
+                                f"{math.degrees(CRASH_TILT):g}°)",
+        }[self]
+
+
+@pytree_dataclass
+class Sensors:
+    """Measurement model: white noise on position [m], velocity [m/s], attitude (R ⊕ exp(N(0, σ_R²)), [rad]) and
+    gyro [rad/s], plus a constant gyro bias [rad/s]. All zero: the controller sees the true state."""
+
+    sigma_p: Array
+    sigma_v: Array
+    sigma_R: Array
+    sigma_gyro: Array
+    gyro_bias: Array
+
+    @staticmethod
+    def none() -> Sensors:
+        z = jnp.asarray(0.0)
+        return Sensors(sigma_p=z, sigma_v=z, sigma_R=z, sigma_gyro=z, gyro_bias=jnp.zeros(3))
+
+    def measure(self, x: State, key: Array) -> State:
+        n = jax.random.normal(key, (4, 3), dtype=x.p.dtype)
+        return State(p=x.p + self.sigma_p * n[0], v=x.v + self.sigma_v * n[1],
+                     R=x.R @ so3.exp(self.sigma_R * n[2]),
+                     omega=x.omega + self.gyro_bias + self.sigma_gyro * n[3], Omega=x.Omega)
+
+
+@pytree_dataclass
+class Plant:
+    """The true vehicle: parameters, disturbances, sensors and an optional gimbal (the 3-DOF testbed).
+
+    ``gimbal`` is any pytree with ``torque(x: State) -> Array`` (extra body torque [N m]); ``attitude_only``
+    freezes p and v (a gimbal at the CoM).
+    """
+
+    params: QuadrotorParams
+    dist: Disturbances
+    sensors: Sensors
+    gimbal: Any = None
+    attitude_only: bool = static(False)
+
+    @staticmethod
+    def ideal(params: QuadrotorParams, attitude_only: bool = False) -> Plant:
+        return Plant(params=params, dist=Disturbances.none(), sensors=Sensors.none(), attitude_only=attitude_only)
+
+
+def dynamics(t: Array, x: State, Omega_cmd: Array, plant: Plant) -> State:
+    """Time derivative of the full state under a held rotor command."""
+    p, d = plant.params, plant.dist
+    F, tau = model.body_wrench(x.Omega, p)
+    f_ext, tau_ext = d.external(t, x.v, x.R, F)
+    if plant.gimbal is not None:
+        tau_ext = tau_ext + plant.gimbal.torque(x)
+    p_dot, v_dot, R_dot, w_dot = model.rigid_body_derivative(x, F, tau, f_ext, tau_ext, p)
+    lag = d.tau_m > 0
+    Omega_dot = jnp.where(lag, (Omega_cmd - x.Omega) / jnp.where(lag, d.tau_m, 1.0), 0.0)
+    if plant.attitude_only:
+        p_dot, v_dot = jnp.zeros(3), jnp.zeros(3)
+    return State(p=p_dot, v=v_dot, R=R_dot, omega=w_dot, Omega=Omega_dot)
+
+
+def _axpy(a: float | Array, dx: State, x: State) -> State:
+    return jax.tree_util.tree_map(lambda xi, di: xi + a * di, x, dx)
+
+
+def rk4_step(t: Array, x: State, Omega_cmd: Array, plant: Plant, dt: float) -> State:
+    """One classical RK4 step of :func:`dynamics` followed by the SO(3) pull-back of R."""
+    k1 = dynamics(t, x, Omega_cmd, plant)
+    k2 = dynamics(t + 0.5 * dt, _axpy(0.5 * dt, k1, x), Omega_cmd, plant)
+    k3 = dynamics(t + 0.5 * dt, _axpy(0.5 * dt, k2, x), Omega_cmd, plant)
+    k4 = dynamics(t + dt, _axpy(dt, k3, x), Omega_cmd, plant)
+    y = jax.tree_util.tree_map(lambda xi, a, b, c, d_: xi + dt / 6.0 * (a + 2 * b + 2 * c + d_), x, k1, k2, k3, k4)
+    return State(p=y.p, v=y.v, R=so3.orthonormalize(y.R), omega=y.omega, Omega=y.Omega)
+
+
+def physics_step(t: Array, x: State, Omega_cmd: Array, plant: Plant, dt: float) -> tuple[State, Array]:
+    """RK4 step plus ground contact. Returns the new state and whether this step was a crash."""
+    lag = plant.dist.tau_m > 0
+    x = State(p=x.p, v=x.v, R=x.R, omega=x.omega, Omega=jnp.where(lag, x.Omega, Omega_cmd))
+    y = rk4_step(t, x, Omega_cmd, plant, dt)
+    if plant.attitude_only:
+        return y, jnp.asarray(False)
+    touch = y.p[2] < 0.0
+    crash = touch & ((y.v[2] < -CRASH_SPEED) | (y.R[2, 2] < math.cos(CRASH_TILT)))
+    p = jnp.where(touch, y.p.at[2].set(0.0), y.p)
+    v = jnp.where(touch, jnp.stack([0.0, 0.0, jnp.maximum(y.v[2], 0.0)]), y.v)
+    return State(p=p, v=v, R=y.R, omega=y.omega, Omega=y.Omega), crash
+
+
+def check_state(x: State, crashed: Array) -> Array:
+    """Exit status code of a new state (``ExitStatus.RUNNING`` if it is healthy)."""
+    leaves = jax.tree_util.tree_leaves(x)
+    finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(leaf)) for leaf in leaves]))
+    off = so3.orthogonality_error(x.R) > SO3_TOLERANCE
+    big = ((jnp.linalg.norm(x.p) > MAX_DISTANCE) | (jnp.linalg.norm(x.v) > MAX_SPEED)
+           | (jnp.linalg.norm(x.omega) > MAX_RATE))
+    return jnp.select([~finite, off, big, crashed], [ExitStatus.NAN, ExitStatus.LEFT_SO3, ExitStatus.DIVERGED,
+                                                      ExitStatus.CRASHED], ExitStatus.RUNNING).astype(jnp.int32)
+
+
+@pytree_dataclass
+class Carry:
+    """Loop state of a rollout: step index k, true state, controller state, status, event time, RNG key."""
+
+    k: Array
+    x: State
+    cstate: Any
+    status: Array
+    t_event: Array
+    key: Array
+
+
+@dataclass(frozen=True)
+class Timing:
+    """Physics step ``dt`` [s], physics steps per control period ``n_sub`` and control periods ``n_steps``."""
+
+    dt: float
+    n_sub: int
+    n_steps: int
+
+    @property
+    def control_dt(self) -> float:
+        return self.dt * self.n_sub
+
+    @staticmethod
+    def make(duration: float, dt: float = 1e-3, control_dt: float = 1e-3) -> Timing:
+        """Validate the rates: ``control_dt`` must be a whole multiple of ``dt``."""
+        if not (dt > 0 and math.isfinite(dt)):
+            raise ConfigError("sim.dt", dt, "must be > 0 s")
+        if not (control_dt > 0 and math.isfinite(control_dt)):
+            raise ConfigError("sim.control_dt", control_dt, "must be > 0 s")
+        ratio = control_dt / dt
+        n_sub = round(ratio)
+        if n_sub < 1 or abs(ratio - n_sub) > 1e-9 * ratio:
+            raise ConfigError("sim.dt", dt, f"must divide sim.control_dt = {control_dt} s into a whole number "
+                                            "of physics steps")
+        if not (duration > 0 and math.isfinite(duration)):
+            raise ConfigError("duration", duration, "must be > 0 s")
+        return Timing(dt=dt, n_sub=n_sub, n_steps=max(1, round(duration / control_dt)))
+
+
+def init_carry(controller: Controller, trajectory: Any, x0: State, key: Array) -> Carry:
+    """Initial loop state at t = 0."""
+    cstate = controller.init(x0, trajectory(jnp.asarray(0.0)))
+    return Carry(k=jnp.asarray(0, dtype=jnp.int32), x=x0, cstate=cstate,
+                 status=jnp.asarray(ExitStatus.RUNNING, dtype=jnp.int32), t_event=jnp.asarray(jnp.nan), key=key)
+
+
+def control_period(carry: Carry, controller: Controller, plant: Plant, trajectory: Any, timing: Timing,
+                   n_total: Array) -> tuple[Carry, dict[str, Any]]:
+    """One control period: measure, control, integrate ``n_sub`` physics steps, check. Returns the record."""
+    dt_c = timing.control_dt
+    t = carry.k * dt_c
+    ref = trajectory(t)
+    x_meas = plant.sensors.measure(carry.x, jax.random.fold_in(carry.key, carry.k))
+    cmd, cstate = controller.update(x_meas, ref, carry.cstate, dt_c)
+
+    def body(j: Array, xc: tuple[State, Array]) -> tuple[State, Array]:
+        x, crashed = xc
+        y, c = physics_step(t + j * timing.dt, x, cmd.omega_cmd, plant, timing.dt)
+        return y, crashed | c
+
+    x_new, crashed = jax.lax.fori_loop(0, timing.n_sub, body, (carry.x, jnp.asarray(False)))
+    running = (carry.status == ExitStatus.RUNNING) & (carry.k < n_total)
+    status_new = check_state(x_new, crashed)
+    ok = running & (status_new == ExitStatus.RUNNING)
+    keep = lambda new, old: jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), new, old)  # noqa: E731
+    status = jnp.where(running & (status_new != ExitStatus.RUNNING), status_new, carry.status)
+    t_event = jnp.where(running & (status_new != ExitStatus.RUNNING), t + dt_c, carry.t_event)
+    record = {"t": t, "x": carry.x, "ref": ref, "cmd": cmd, "status": status}
+    new = Carry(k=carry.k + 1, x=keep(x_new, carry.x), cstate=keep(cstate, carry.cstate), status=status,
+                t_event=t_event, key=carry.key)
+    return new, record
+
+
+def advance(carry: Carry, controller: Controller, plant: Plant, trajectory: Any, timing: Timing, n: int,
+            record: bool = True) -> tuple[Carry, dict[str, Any] | None]:
+    """Run ``n`` control periods with ``lax.scan`` (pure; jit/vmap/grad friendly)."""
+    n_total = jnp.asarray(timing.n_steps)
+
+    def step(c: Carry, _: None) -> tuple[Carry, dict[str, Any] | None]:
+        c2, rec = control_period(c, controller, plant, trajectory, timing, n_total)
+        return c2, (rec if record else None)
+
+    return jax.lax.scan(step, carry, None, length=n)
+
+
+def rollout(controller: Controller, plant: Plant, trajectory: Any, x0: State, key: Array, timing: Timing,
+            record: bool = True) -> tuple[Carry, dict[str, Any] | None]:
+    """The whole run as one pure function: ``(final carry, records)``. Batch it with ``jax.vmap``."""
+    return advance(init_carry(controller, trajectory, x0, key), controller, plant, trajectory, timing,
+                   timing.n_steps, record)
+
+
+_advance_jit = jax.jit(advance, static_argnames=("timing", "n", "record"))
+_init_jit = jax.jit(init_carry)
+
+
+def run(controller: Controller, plant: Plant, trajectory: Any, x0: State, timing: Timing, seed: int = 0,
+        progress: Callable[[int, int], None] | None = None, chunk_seconds: float = 1.0) -> tuple[Carry, dict]:
+    """Run a simulation from Python in chunks of ``chunk_seconds`` (for progress and early exit).
+
+    Returns the final carry and the records as NumPy arrays (pytrees of arrays with a leading time axis),
+    truncated to the periods actually simulated (up to and including the one where the run ended).
+    """
+    carry = _init_jit(controller, trajectory, x0, jax.random.PRNGKey(seed))
+    chunk = max(1, min(timing.n_steps, round(chunk_seconds / timing.control_dt)))
+    records = []
+    done = 0
+    while done < timing.n_steps:
+        carry, rec = _advance_jit(carry, controller, plant, trajectory, timing, chunk)
+        records.append(jax.tree_util.tree_map(np.asarray, rec))
+        done += chunk
+        if progress is not None:
+            progress(min(done, timing.n_steps), timing.n_steps)
+        if int(carry.status) != ExitStatus.RUNNING:
+            break
+    recs = jax.tree_util.tree_map(lambda *a: np.concatenate(a, axis=0), *records)
+    status = np.asarray(recs["status"])
+    n_keep = min(timing.n_steps, status.shape[0])
+    bad = np.nonzero(status[:n_keep] != ExitStatus.RUNNING)[0]
+    if bad.size:
+        n_keep = int(bad[0]) + 1
+    recs = jax.tree_util.tree_map(lambda a: a[:n_keep], recs)
+    return carry, recs
+
