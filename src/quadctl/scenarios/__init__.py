@@ -1,0 +1,305 @@
+"""Scenarios: TOML files that fix the plant, the uncertainty, the disturbances, the sensors, the reference and the
+initial state of one experiment, validated at load time and compiled into simulator objects.
+
+Load a shipped scenario by name or any file by path::
+
+    from quadctl.scenarios import load_scenario
+    sc = load_scenario("paper-mission")          # or load_scenario("my/scenario.toml")
+    sim.run(controller, sc.plant, sc.trajectory, sc.x0, sc.timing, seed=sc.seed)
+
+File layout (every key is optional unless marked *required*; units in brackets; defaults in parentheses)::
+
+    name = "paper-mission"          # required; letters, digits, _ . -  (default for a file: its stem)
+    description = "..."
+    kind = "mission"                # required: "mission" | "attitude" (gimbal, p and v frozen) | "hover"
+    duration = 62.0                 # required [s]
+
+    [sim]            dt (0.001) [s], control_dt (0.001) [s] (a whole multiple of dt), seed (0): sensor noise
+    [plant.nominal]  mass (1) [kg], inertia (diag 0.01, 0.01, 0.1) [kg m²] as 3 principal moments or a 3×3
+                     matrix, K_b (5e-4) [N s²/rad²], K_d (0.1) [m], arm_length (0.5) [m],
+                     omega_min (10), omega_max (110) [rad/s]                       — Table 2, spec §1.6
+    [plant.true]     mass_scale, inertia_scale, K_b_scale, K_d_scale (1), J_xy, J_xz, J_yz (0) [kg m²]
+    [disturbances]   motor_lag (0) [s], com_offset, cp_offset (0) [m], drag_CDA (0) [m²], air_density (1.225)
+    [[disturbances.gusts]]    t0 [s], duration [s], amplitude [m/s]×3           (1-cosine, MIL-F-8785C)
+    [disturbances.turbulence] kind = "none" | "sines" (a [m/s], f [Hz], phi [rad], axis_phase [rad]) |
+                              "dryden" (seed, sigma [m/s]×3, length [m]×3, airspeed [m/s]); t_on, t_off [s]
+    [disturbances.torque]     bias, amp [N m]×3, freq [Hz]×3, phase [rad]×3
+    [[disturbances.impacts]]  t0 [s], duration [s], torque [N m]×3, force [N]×3
+    [sensors]        sigma_p [m], sigma_v [m/s], sigma_R_deg [deg], sigma_gyro [rad/s], gyro_bias [rad/s]×3
+    [trajectory]     mission:  the fields of trajectory.Mission (defaults: Mission.paper(), spec §5.1)
+                     attitude: amplitude_deg, half_period [s], start [s] — (roll, pitch, yaw) square waves
+                     hover:    point [m]×3, psi [rad]
+    [initial]        position [m] (the reference at t = 0), velocity [m/s], rotation_vector [rad] or
+                     euler_deg [deg] (identity), omega [rad/s]
+
+Beyond the field ranges, compiling checks that dt divides control_dt, that both inertias are symmetric positive
+definite and that the rotors can lift the *true* vehicle; a principal-moment triple that violates the triangle
+inequality only warns (the paper's I_zz = 0.1 does). Rotors start at hover speed: the true vehicle's for position
+kinds, the nominal one's (the fixed collective u_v = m0 g / K_b0, spec §5.2) for ``kind = "attitude"``.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+import warnings
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import jax.numpy as jnp
+import numpy as np
+
+from quadctl import model, sim, so3
+from quadctl.disturbances import Disturbances, Gusts, Impacts, TorqueDisturbance, Turbulence
+from quadctl.errors import ConfigError
+from quadctl.model import QuadrotorParams, State
+from quadctl.scenarios.schema import (
+    AttitudeTrajectory,
+    DisturbancesSection,
+    HoverTrajectory,
+    MissionTrajectory,
+    ScenarioError,
+    ScenarioSpec,
+    SensorsSection,
+    validate,
+)
+from quadctl.trajectory import AttitudePulses, Hover, Mission
+
+__all__ = [
+    "Scenario",
+    "ScenarioError",
+    "ScenarioSpec",
+    "compile_scenario",
+    "describe_scenarios",
+    "list_scenarios",
+    "load_scenario",
+]
+
+Trajectory = Mission | AttitudePulses | Hover
+
+
+@dataclass(frozen=True, eq=False)
+class Scenario:
+    """A validated, compiled scenario: everything :func:`quadctl.sim.run` needs except the controller.
+
+    Attributes
+    ----------
+    name, description, kind : from the file (``kind`` ∈ {"mission", "attitude", "hover"})
+    duration : simulated time [s]
+    seed : sensor-noise seed (``[sim] seed``)
+    nominal : the model the controller is given (``[plant.nominal]``)
+    plant : the true vehicle, disturbances and sensors (``attitude_only`` for ``kind = "attitude"``)
+    trajectory : the reference, a pytree with ``__call__(t) -> Reference``
+    timing : physics step, control period and number of control periods
+    x0 : initial true state
+    phases : (name, t0 [s], t1 [s]) of each phase, clipped to ``[0, duration]``
+    spec : the validated file contents
+    source : the file it was read from (None if built from a dict)
+    """
+
+    name: str
+    description: str
+    kind: str
+    duration: float
+    seed: int
+    nominal: QuadrotorParams
+    plant: sim.Plant
+    trajectory: Trajectory
+    timing: sim.Timing
+    x0: State
+    phases: tuple[tuple[str, float, float], ...]
+    spec: ScenarioSpec
+    source: Path | None = None
+
+    def with_options(self, duration: float | None = None, seed: int | None = None) -> Scenario:
+        """A copy with another duration [s] and/or seed, validated and compiled again."""
+        data = self.spec.model_dump()
+        if duration is not None:
+            data["duration"] = duration
+        if seed is not None:
+            data["sim"]["seed"] = seed
+        return compile_scenario(validate(data, self.name), self.source)
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Loading
+# ----------------------------------------------------------------------------------------------------------------
+
+
+def _shipped() -> dict[str, Any]:
+    return {p.name.removesuffix(".toml"): p for p in resources.files(__name__).iterdir()
+            if p.name.endswith(".toml")}
+
+
+def list_scenarios() -> list[str]:
+    """Names of the scenarios shipped with quadctl, sorted."""
+    return sorted(_shipped())
+
+
+def describe_scenarios() -> list[tuple[str, str, float, str]]:
+    """(name, kind, duration [s], description) of every shipped scenario (read, not compiled)."""
+    rows = []
+    for name, path in sorted(_shipped().items()):
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        rows.append((name, str(data.get("kind", "?")), float(data.get("duration", math.nan)),
+                     str(data.get("description", "")).strip()))
+    return rows
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """Load, validate and compile a shipped scenario (by name) or a TOML file (by path).
+
+    Raises :class:`quadctl.errors.ConfigError` (a :class:`ScenarioError` for problems inside the file) whose
+    message names the field and the allowed range.
+    """
+    text = str(name_or_path)
+    shipped = _shipped()
+    if isinstance(name_or_path, str) and text in shipped:
+        return _load_text(shipped[text].read_text(encoding="utf-8"), text, None)
+    path = Path(name_or_path)
+    if path.suffix == ".toml" or path.exists() or "/" in text or "\\" in text:
+        if not path.is_file():
+            raise ConfigError("scenario", text, "file not found")
+        return _load_text(path.read_text(encoding="utf-8"), path.stem, path)
+    raise ConfigError("scenario", text, f"unknown scenario; shipped scenarios: {', '.join(sorted(shipped))} "
+                                        "(or give the path of a .toml file)")
+
+
+def _load_text(text: str, default_name: str, source: Path | None) -> Scenario:
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(default_name, str(source or default_name), None, f"invalid TOML: {exc}",
+                            show_value=False) from None
+    data.setdefault("name", default_name)
+    return compile_scenario(validate(data, str(data["name"])), source)
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Compiling
+# ----------------------------------------------------------------------------------------------------------------
+
+
+@contextmanager
+def _routed(scenario: str, rename: Callable[[str], str] = lambda f: f,
+            skip: Callable[[str], bool] = lambda text: False) -> Iterator[list[str]]:
+    """Re-raise a :class:`ConfigError` as a :class:`ScenarioError` (field renamed) and re-issue warnings with the
+    scenario name, except those ``skip`` accepts. Yields the list of warning texts seen (filled on exit)."""
+    seen: list[str] = []
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            yield seen
+        except ScenarioError:
+            raise
+        except ConfigError as exc:
+            raise ScenarioError(scenario, rename(exc.field), exc.value, exc.allowed) from None
+    for w in caught:
+        text = str(w.message)
+        seen.append(text)
+        if skip(text):
+            continue
+        if text.startswith("plant."):
+            field, _, rest = text.partition(":")
+            text = f"{rename(field)}:{rest}"
+        warnings.warn(f"scenario {scenario}: {text}", category=w.category, stacklevel=6)
+
+
+def _is_triangle(text: str) -> bool:
+    return "triangle inequality" in text
+
+
+def _true_field(field: str) -> str:
+    """``plant.inertia`` (from :meth:`QuadrotorParams.perturbed`) → ``plant.true (inertia of the true vehicle)``."""
+    return f"plant.true ({field.removeprefix('plant.')} of the true vehicle)"
+
+
+def compile_scenario(spec: ScenarioSpec, source: Path | None = None) -> Scenario:
+    """Build the simulator objects of a validated :class:`ScenarioSpec` (raises :class:`ScenarioError`)."""
+    name = spec.name
+    nom, tru = spec.plant.nominal, spec.plant.true
+    with _routed(name) as nominal_warnings:
+        nominal = model.make_params(m=nom.mass, J=np.asarray(nom.inertia), K_b=nom.K_b, K_d=nom.K_d,
+                                    l=nom.arm_length, omega_min=nom.omega_min, omega_max=nom.omega_max,
+                                    prefix="plant.nominal")
+    # the true inertia inherits a nominal triangle-inequality violation: report it once
+    nominal_triangle = any(_is_triangle(w) for w in nominal_warnings)
+    with _routed(name, _true_field, skip=lambda text: nominal_triangle and _is_triangle(text)):
+        true = nominal.perturbed(mass_scale=tru.mass_scale, inertia_scale=tru.inertia_scale,
+                                 J_offdiag=(tru.J_xy, tru.J_xz, tru.J_yz), K_b_scale=tru.K_b_scale,
+                                 K_d_scale=tru.K_d_scale)
+    with _routed(name):
+        timing = sim.Timing.make(spec.duration, dt=spec.sim.dt, control_dt=spec.sim.control_dt)
+    trajectory = _trajectory(spec)
+    attitude_only = spec.kind == "attitude"
+    plant = sim.Plant(params=true, dist=_disturbances(spec.disturbances, spec.duration),
+                      sensors=_sensors(spec.sensors), attitude_only=attitude_only)
+    hover_speed = model.hover_speed(nominal if attitude_only else true)
+    x0 = _initial_state(spec, trajectory, hover_speed)
+    phases = tuple((n, min(t0, spec.duration), min(t1, spec.duration)) for n, t0, t1 in trajectory.phases()
+                   if min(t1, spec.duration) > t0)
+    return Scenario(name=name, description=spec.description.strip(), kind=spec.kind, duration=spec.duration,
+                    seed=spec.sim.seed, nominal=nominal, plant=plant, trajectory=trajectory, timing=timing, x0=x0,
+                    phases=phases, spec=spec, source=source)
+
+
+def _arr(x: Any) -> jnp.ndarray:
+    return jnp.asarray(np.asarray(x, dtype=float))
+
+
+def _disturbances(d: DisturbancesSection, duration: float) -> Disturbances:
+    gusts = (Gusts(t0=_arr([g.t0 for g in d.gusts]), T=_arr([g.duration for g in d.gusts]),
+                   V_m=_arr([g.amplitude for g in d.gusts])) if d.gusts else Gusts.none())
+    impacts = (Impacts(t0=_arr([i.t0 for i in d.impacts]), T=_arr([i.duration for i in d.impacts]),
+                       torque=_arr([i.torque for i in d.impacts]), force=_arr([i.force for i in d.impacts]))
+               if d.impacts else Impacts.none())
+    tb = d.turbulence
+    if tb.kind == "sines":
+        turbulence = Turbulence.sines(list(tb.a), list(tb.f), list(tb.phi), tb.axis_phase, tb.t_on,
+                                      duration if tb.t_off is None else tb.t_off)
+    elif tb.kind == "dryden":
+        turbulence = Turbulence.dryden(tb.seed, tb.sigma, tb.length, tb.airspeed, tb.t_on,
+                                       duration if tb.t_off is None else tb.t_off)
+    else:
+        turbulence = Turbulence.none()
+    q = d.torque
+    torque = TorqueDisturbance(bias=_arr(q.bias), amp=_arr(q.amp), freq=_arr(q.freq), phase=_arr(q.phase))
+    return Disturbances(tau_m=_arr(d.motor_lag), r_cm=_arr(d.com_offset), r_cp=_arr(d.cp_offset),
+                        C_DA=_arr(d.drag_CDA), rho=_arr(d.air_density), gusts=gusts, turbulence=turbulence,
+                        torque=torque, impacts=impacts)
+
+
+def _sensors(s: SensorsSection) -> sim.Sensors:
+    return sim.Sensors(sigma_p=_arr(s.sigma_p), sigma_v=_arr(s.sigma_v), sigma_R=_arr(math.radians(s.sigma_R_deg)),
+                       sigma_gyro=_arr(s.sigma_gyro), gyro_bias=_arr(s.gyro_bias))
+
+
+def _trajectory(spec: ScenarioSpec) -> Trajectory:
+    tr, d = spec.trajectory, spec.duration
+    if isinstance(tr, MissionTrajectory):
+        fields = tr.model_dump(exclude={"kind"})
+        return Mission(**{k: _arr(v) for k, v in fields.items()}, duration=d)
+    if isinstance(tr, AttitudeTrajectory):
+        point = spec.initial.position if spec.initial.position is not None else (0.0, 0.0, 0.0)
+        return AttitudePulses(amplitude=_arr(np.radians(tr.amplitude_deg)), half_period=_arr(tr.half_period),
+                              start=_arr(tr.start), point=_arr(point), duration=d)
+    assert isinstance(tr, HoverTrajectory)
+    return Hover(point=_arr(tr.point), psi=_arr(tr.psi), duration=d)
+
+
+def _initial_state(spec: ScenarioSpec, trajectory: Trajectory, hover_speed: Any) -> State:
+    ini = spec.initial
+    p0 = ini.position if ini.position is not None else np.asarray(trajectory(jnp.asarray(0.0)).p)
+    if ini.rotation_vector is not None:
+        R0 = so3.exp(_arr(ini.rotation_vector))
+    elif ini.euler_deg is not None:
+        roll, pitch, yaw = np.radians(ini.euler_deg)
+        R0 = so3.from_euler_zyx(_arr(roll), _arr(pitch), _arr(yaw))
+    else:
+        R0 = jnp.eye(3)
+    return State(p=_arr(p0), v=_arr(ini.velocity), R=R0, omega=_arr(ini.omega),
+                 Omega=jnp.full(4, hover_speed))

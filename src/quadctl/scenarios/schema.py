@@ -1,0 +1,472 @@
+"""The schema of a scenario file: pydantic v2 models, one per TOML section, and the error translation.
+
+Every section forbids unknown keys and is frozen. Numbers are strict (``"1.0"`` or ``true`` is not a number) and
+must be finite; ranges are pydantic ``Field`` constraints, so a bad value is reported with its dotted field path
+and the allowed range, e.g. ``scenario paper-mission: plant.true.mass_scale = -1: must be > 0``.
+
+Defaults reproduce the paper: ``[plant.nominal]`` is Table 2 (= :meth:`QuadrotorParams.paper`), ``[trajectory]``
+of a mission is :meth:`Mission.paper`, and every uncertainty and disturbance is off. The field layout is
+documented in :mod:`quadctl.scenarios`.
+"""
+
+from __future__ import annotations
+
+import types
+import typing
+from typing import Annotated, Any, Literal, Union, get_args, get_origin
+
+from pydantic import BaseModel, ConfigDict, Field, Strict, ValidationError, field_validator, model_validator
+
+from quadctl.errors import ConfigError
+
+__all__ = [
+    "AttitudeTrajectory",
+    "DisturbancesSection",
+    "HoverTrajectory",
+    "InitialSection",
+    "MissionTrajectory",
+    "NominalPlant",
+    "ScenarioError",
+    "ScenarioSpec",
+    "SensorsSection",
+    "SimSection",
+    "TruePlant",
+    "validate",
+]
+
+#: Kinds of scenario: a position mission, an attitude-only (gimbal) test, a position hold.
+KINDS = ("mission", "attitude", "hover")
+#: Largest |pitch| amplitude [deg] of an attitude pulse train (ZYX Euler angles are singular at 90°).
+MAX_PITCH_DEG = 89.0
+#: Largest roll/yaw amplitude [deg] of an attitude pulse train.
+MAX_ANGLE_DEG = 180.0
+
+_Num = Annotated[float, Strict(), Field(allow_inf_nan=False)]
+_Pos = Annotated[float, Strict(), Field(gt=0, allow_inf_nan=False)]
+_NonNeg = Annotated[float, Strict(), Field(ge=0, allow_inf_nan=False)]
+Vec3 = tuple[_Num, _Num, _Num]
+Vec3Pos = tuple[_Pos, _Pos, _Pos]
+Vec3NonNeg = tuple[_NonNeg, _NonNeg, _NonNeg]
+_Angle = Annotated[float, Strict(), Field(ge=-MAX_ANGLE_DEG, le=MAX_ANGLE_DEG, allow_inf_nan=False)]
+
+
+def _f(default: Any, unit: str = "", **constraints: Any) -> Any:
+    """A ``Field`` with a default, a unit (used in error messages) and range constraints."""
+    return Field(default, json_schema_extra={"unit": unit}, **constraints)
+
+
+class ScenarioError(ConfigError):
+    """A scenario file is invalid. ``str()`` is ``"scenario NAME: FIELD = VALUE: ALLOWED"``."""
+
+    def __init__(self, scenario: str, field: str, value: object, allowed: str, show_value: bool = True) -> None:
+        super().__init__(field, value, allowed)
+        self.scenario = scenario
+        shown = f"{field} = {_short_repr(value)}" if show_value else field
+        self.args = (f"scenario {scenario}: {shown}: {allowed}",)
+
+
+def _short_repr(value: object, limit: int = 80) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# [sim], [plant]
+# ----------------------------------------------------------------------------------------------------------------
+
+
+class SimSection(_Section):
+    """``[sim]``: physics step, control period [s] and the sensor-noise seed."""
+
+    dt: _Num = _f(1e-3, "s", gt=0, le=0.1)
+    control_dt: _Num = _f(1e-3, "s", gt=0, le=1.0)
+    seed: Annotated[int, Strict()] = _f(0, "", ge=0, lt=2**32)
+
+
+class NominalPlant(_Section):
+    """``[plant.nominal]``: the model the controller believes in (defaults: Table 2, spec §1.6)."""
+
+    mass: _Num = _f(1.0, "kg", gt=0)
+    inertia: tuple[Vec3, Vec3, Vec3] = _f(((0.01, 0.0, 0.0), (0.0, 0.01, 0.0), (0.0, 0.0, 0.1)), "kg m²")
+    K_b: _Num = _f(5e-4, "N s²/rad²", gt=0)
+    K_d: _Num = _f(0.1, "m", gt=0)
+    arm_length: _Num = _f(0.5, "m", gt=0)
+    omega_min: _Num = _f(10.0, "rad/s", ge=0)
+    omega_max: _Num = _f(110.0, "rad/s", gt=0)
+
+    @field_validator("inertia", mode="before")
+    @classmethod
+    def _diagonal(cls, v: Any) -> Any:
+        """Three numbers are the principal moments I_xx, I_yy, I_zz."""
+        if isinstance(v, list | tuple) and len(v) == 3 and all(_is_number(x) for x in v):
+            return tuple(tuple(float(v[i]) if i == j else 0.0 for j in range(3)) for i in range(3))
+        return v
+
+
+def _is_number(x: object) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool)
+
+
+class TruePlant(_Section):
+    """``[plant.true]``: the true vehicle relative to the nominal one (defaults: exact plant).
+
+    m = mass_scale·m0, J = inertia_scale·J0 + offdiag(J_xy, J_xz, J_yz), K_b = K_b_scale·K_b0,
+    K_d = K_d_scale·K_d0 (see :meth:`QuadrotorParams.perturbed`).
+    """
+
+    mass_scale: _Num = _f(1.0, "", gt=0)
+    inertia_scale: _Num = _f(1.0, "", gt=0)
+    J_xy: _Num = _f(0.0, "kg m²")
+    J_xz: _Num = _f(0.0, "kg m²")
+    J_yz: _Num = _f(0.0, "kg m²")
+    K_b_scale: _Num = _f(1.0, "", gt=0)
+    K_d_scale: _Num = _f(1.0, "", gt=0)
+
+
+class PlantSection(_Section):
+    """``[plant]``: ``[plant.nominal]`` and ``[plant.true]``."""
+
+    nominal: NominalPlant = NominalPlant()
+    true: TruePlant = TruePlant()
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# [disturbances], [sensors]
+# ----------------------------------------------------------------------------------------------------------------
+
+
+class Gust(_Section):
+    """``[[disturbances.gusts]]``: a 1-cosine gust starting at t0 [s], lasting duration [s], peak wind [m/s]."""
+
+    t0: _NonNeg = _f(..., "s")
+    duration: _Pos = _f(..., "s")
+    amplitude: Vec3 = _f(..., "m/s")
+
+
+class Impact(_Section):
+    """``[[disturbances.impacts]]``: a 1-cosine pulse of body torque [N m] and/or inertial force [N]."""
+
+    t0: _NonNeg = _f(..., "s")
+    duration: _Pos = _f(..., "s")
+    torque: Vec3 = _f((0.0, 0.0, 0.0), "N m")
+    force: Vec3 = _f((0.0, 0.0, 0.0), "N")
+
+
+class TurbulenceNone(_Section):
+    """``[disturbances.turbulence] kind = "none"``."""
+
+    kind: Literal["none"] = "none"
+
+
+class TurbulenceSines(_Section):
+    """``kind = "sines"``: Σ_k a_k sin(2π f_k t + φ_k + axis_phase·i) on axis i, active t_on ≤ t ≤ t_off."""
+
+    kind: Literal["sines"]
+    a: list[_NonNeg] = _f(..., "m/s", min_length=1)
+    f: list[_Pos] = _f(..., "Hz", min_length=1)
+    phi: list[_Num] = _f(..., "rad", min_length=1)
+    axis_phase: _Num = _f(0.0, "rad")
+    t_on: _NonNeg = _f(0.0, "s")
+    t_off: _NonNeg | None = _f(None, "s")
+
+    @model_validator(mode="after")
+    def _same_length(self) -> TurbulenceSines:
+        if not len(self.a) == len(self.f) == len(self.phi):
+            raise ValueError(f"a, f and phi must have the same length (got {len(self.a)}, {len(self.f)}, "
+                             f"{len(self.phi)})")
+        return self
+
+
+class TurbulenceDryden(_Section):
+    """``kind = "dryden"``: seeded Dryden turbulence by spectral representation (:meth:`Turbulence.dryden`)."""
+
+    kind: Literal["dryden"]
+    seed: Annotated[int, Strict()] = _f(0, "", ge=0)
+    sigma: Vec3NonNeg = _f(..., "m/s")
+    length: Vec3Pos = _f(..., "m")
+    airspeed: _Pos = _f(..., "m/s")
+    t_on: _NonNeg = _f(0.0, "s")
+    t_off: _NonNeg | None = _f(None, "s")
+
+
+TurbulenceSpec = Annotated[Union[TurbulenceNone, TurbulenceSines, TurbulenceDryden], Field(discriminator="kind")]  # noqa: UP007
+
+
+class TorqueSection(_Section):
+    """``[disturbances.torque]``: body torque bias + amp ⊙ sin(2π freq t + phase)."""
+
+    bias: Vec3 = _f((0.0, 0.0, 0.0), "N m")
+    amp: Vec3 = _f((0.0, 0.0, 0.0), "N m")
+    freq: Vec3NonNeg = _f((0.0, 0.0, 0.0), "Hz")
+    phase: Vec3 = _f((0.0, 0.0, 0.0), "rad")
+
+
+class DisturbancesSection(_Section):
+    """``[disturbances]``: unmodelled dynamics, aerodynamics, wind and body disturbances (spec §2; all off)."""
+
+    motor_lag: _NonNeg = _f(0.0, "s", le=1.0)
+    com_offset: Vec3 = _f((0.0, 0.0, 0.0), "m")
+    cp_offset: Vec3 = _f((0.0, 0.0, 0.0), "m")
+    drag_CDA: Vec3NonNeg = _f((0.0, 0.0, 0.0), "m²")
+    air_density: _Pos = _f(1.225, "kg/m³")
+    gusts: tuple[Gust, ...] = ()
+    turbulence: TurbulenceSpec = TurbulenceNone()
+    torque: TorqueSection = TorqueSection()
+    impacts: tuple[Impact, ...] = ()
+
+
+class SensorsSection(_Section):
+    """``[sensors]``: white noise on position, velocity, attitude and gyro, plus a constant gyro bias."""
+
+    sigma_p: _NonNeg = _f(0.0, "m")
+    sigma_v: _NonNeg = _f(0.0, "m/s")
+    sigma_R_deg: _NonNeg = _f(0.0, "deg")
+    sigma_gyro: _NonNeg = _f(0.0, "rad/s")
+    gyro_bias: Vec3 = _f((0.0, 0.0, 0.0), "rad/s")
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# [trajectory] (one model per kind), [initial]
+# ----------------------------------------------------------------------------------------------------------------
+
+
+class MissionTrajectory(_Section):
+    """``[trajectory]`` of ``kind = "mission"``: the fields of :class:`quadctl.trajectory.Mission` (spec §5.1)."""
+
+    kind: Literal["mission"] = "mission"
+    altitude: _Pos = _f(5.0, "m")
+    t_takeoff: _NonNeg = _f(1.0, "s")
+    v_takeoff: _Pos = _f(1.0, "m/s")
+    t_path: _NonNeg = _f(16.0, "s")
+    t_path_end: _Pos = _f(46.0, "s")
+    loops: _NonNeg = _f(2.0, "")
+    A_x: _Num = _f(3.0, "m")
+    A_y: _Num = _f(1.5, "m")
+    t_landing: _NonNeg = _f(50.0, "s")
+    v_landing: _Pos = _f(0.5, "m/s")
+    blend: _Pos = _f(0.5, "s")
+    path_blend: _Pos = _f(3.0, "s")
+    psi: _Num = _f(0.0, "rad")
+
+    @model_validator(mode="after")
+    def _ordered(self) -> MissionTrajectory:
+        climb, descent = self.altitude / self.v_takeoff, self.altitude / self.v_landing
+        t_climbed = self.t_takeoff + climb + self.blend
+        checks = [
+            (climb >= self.blend, f"the climb (altitude / v_takeoff = {climb:g} s) must last at least blend = "
+                                  f"{self.blend:g} s"),
+            (descent >= self.blend, f"the descent (altitude / v_landing = {descent:g} s) must last at least "
+                                    f"blend = {self.blend:g} s"),
+            (t_climbed <= self.t_path, f"take-off ends at {t_climbed:g} s, after t_path = {self.t_path:g} s"),
+            (self.t_path_end - self.t_path >= 2 * self.path_blend,
+             f"t_path_end − t_path = {self.t_path_end - self.t_path:g} s must be ≥ 2·path_blend = "
+             f"{2 * self.path_blend:g} s"),
+            (self.t_path_end <= self.t_landing, f"t_landing = {self.t_landing:g} s is before t_path_end = "
+                                                f"{self.t_path_end:g} s"),
+        ]
+        for ok, why in checks:
+            if not ok:
+                raise ValueError(why)
+        return self
+
+
+class AttitudeTrajectory(_Section):
+    """``[trajectory]`` of ``kind = "attitude"``: roll/pitch/yaw square waves (:class:`AttitudePulses`).
+
+    Defaults: the Table-4 test with A = 60° (spec §5.2), pitch not commanded.
+    """
+
+    kind: Literal["attitude"] = "attitude"
+    amplitude_deg: tuple[_Angle, _Angle, _Angle] = _f((60.0, 0.0, 60.0), "deg")
+    half_period: Vec3Pos = _f((2.0, 1.0, 4.0), "s")
+    start: Vec3NonNeg = _f((0.5, 0.0, 1.5), "s")
+
+    @field_validator("amplitude_deg")
+    @classmethod
+    def _pitch(cls, v: tuple[float, float, float]) -> tuple[float, float, float]:
+        if abs(v[1]) > MAX_PITCH_DEG:
+            raise ValueError(f"the pitch amplitude must be within ±{MAX_PITCH_DEG:g} deg (ZYX Euler angles)")
+        return v
+
+
+class HoverTrajectory(_Section):
+    """``[trajectory]`` of ``kind = "hover"``: hold ``point`` [m] with heading ``psi`` [rad]."""
+
+    kind: Literal["hover"] = "hover"
+    point: Vec3 = _f((0.0, 0.0, 1.0), "m")
+    psi: _Num = _f(0.0, "rad")
+
+
+TrajectorySpec = Annotated[Union[MissionTrajectory, AttitudeTrajectory, HoverTrajectory],  # noqa: UP007
+                           Field(discriminator="kind")]
+
+
+class InitialSection(_Section):
+    """``[initial]``: the initial state. Position default: the reference at t = 0; attitude: identity.
+
+    The attitude is a rotation vector [rad] or ZYX Euler angles (roll, pitch, yaw) [deg], not both. Rotors start
+    at hover speed (see :mod:`quadctl.scenarios`).
+    """
+
+    position: Vec3 | None = _f(None, "m")
+    velocity: Vec3 = _f((0.0, 0.0, 0.0), "m/s")
+    rotation_vector: Vec3 | None = _f(None, "rad")
+    euler_deg: Vec3 | None = _f(None, "deg")
+    omega: Vec3 = _f((0.0, 0.0, 0.0), "rad/s")
+
+    @model_validator(mode="after")
+    def _one_attitude(self) -> InitialSection:
+        if self.rotation_vector is not None and self.euler_deg is not None:
+            raise ValueError("give rotation_vector or euler_deg, not both")
+        return self
+
+
+class ScenarioSpec(_Section):
+    """A whole scenario file (see :mod:`quadctl.scenarios` for the layout)."""
+
+    name: str = Field(..., pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]*$", max_length=80)
+    description: str = ""
+    kind: Literal["mission", "attitude", "hover"]
+    duration: _Pos = _f(..., "s", le=3600.0)
+    sim: SimSection = SimSection()
+    plant: PlantSection = PlantSection()
+    disturbances: DisturbancesSection = DisturbancesSection()
+    sensors: SensorsSection = SensorsSection()
+    trajectory: TrajectorySpec
+    initial: InitialSection = InitialSection()
+
+    @model_validator(mode="before")
+    @classmethod
+    def _trajectory_kind(cls, data: Any) -> Any:
+        """The ``[trajectory]`` table is read according to the scenario's ``kind``."""
+        if isinstance(data, dict) and data.get("kind") in KINDS:
+            traj = data.get("trajectory", {})
+            if isinstance(traj, dict) and "kind" not in traj:
+                data = {**data, "trajectory": {**traj, "kind": data["kind"]}}
+        return data
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Validation and error translation
+# ----------------------------------------------------------------------------------------------------------------
+
+
+def validate(data: dict[str, Any], scenario: str) -> ScenarioSpec:
+    """Validate parsed TOML into a :class:`ScenarioSpec`; raise :class:`ScenarioError` for the first problem."""
+    try:
+        return ScenarioSpec.model_validate(data)
+    except ValidationError as exc:
+        errors = exc.errors(include_url=False)
+        err = _translate(errors[0], data, scenario)
+        if len(errors) > 1:
+            err.args = (f"{err.args[0]} (and {len(errors) - 1} more problem{'s' if len(errors) > 2 else ''})",)
+        raise err from None
+
+
+def _translate(error: Any, data: dict[str, Any], scenario: str) -> ScenarioError:
+    """One pydantic error → :class:`ScenarioError` with a dotted path and the allowed range."""
+    path, unit, model = _walk(ScenarioSpec, error["loc"])
+    unit = f" {unit}" if unit else ""
+    kind, ctx, value = error["type"], error.get("ctx", {}), error.get("input")
+    bounds = {"greater_than": ">", "greater_than_equal": "≥", "less_than": "<", "less_than_equal": "≤"}
+    if kind in bounds:
+        limit = ctx[{"greater_than": "gt", "greater_than_equal": "ge", "less_than": "lt",
+                     "less_than_equal": "le"}[kind]]
+        return ScenarioError(scenario, path, value, f"must be {bounds[kind]} {limit:g}{unit}")
+    if kind == "extra_forbidden":
+        allowed = ", ".join(model.model_fields) if model is not None else "see the documentation"
+        key = error["loc"][-1]
+        return ScenarioError(scenario, path, value, f"unknown key {key!r} (allowed here: {allowed})")
+    if kind == "missing":
+        if isinstance(error["loc"][-1], int):
+            parent = path.rsplit("[", 1)[0]
+            return ScenarioError(scenario, parent, value, "must be a list of 3 numbers")
+        return ScenarioError(scenario, path, None, "is required", show_value=False)
+    if kind == "too_long":
+        return ScenarioError(scenario, path, value, f"must have at most {ctx.get('max_length')} elements")
+    if kind == "too_short":
+        return ScenarioError(scenario, path, value, f"must have at least {ctx.get('min_length')} elements")
+    if kind in ("float_type", "float_parsing", "int_type", "int_parsing", "int_from_float"):
+        what = "an integer" if kind.startswith("int") else "a number"
+        return ScenarioError(scenario, path, value, f"must be {what}{unit and f' [{unit.strip()}]'}")
+    if kind == "finite_number":
+        return ScenarioError(scenario, path, value, "must be a finite number")
+    if kind in ("tuple_type", "list_type"):
+        return ScenarioError(scenario, path, value, "must be a list")
+    if kind == "literal_error":
+        return ScenarioError(scenario, path, value, f"must be {ctx.get('expected')}")
+    if kind in ("union_tag_invalid", "union_tag_not_found"):
+        tags = ctx.get("expected_tags", "")
+        return ScenarioError(scenario, f"{path}.kind" if path else "kind", ctx.get("tag"), f"must be one of {tags}")
+    if kind == "string_pattern_mismatch":
+        return ScenarioError(scenario, path, value, "must start with a letter or digit and contain only letters, "
+                                                    "digits, '_', '.' and '-'")
+    if kind in ("model_type", "model_attributes_type", "dict_type"):
+        return ScenarioError(scenario, path, value, "must be a table (a [section] or {key = value, ...})")
+    message = error["msg"].removeprefix("Value error, ")
+    return ScenarioError(scenario, path or "scenario", value, message, show_value=not isinstance(value, dict))
+
+
+def _walk(root: type[BaseModel], loc: tuple[Any, ...]) -> tuple[str, str, type[BaseModel] | None]:
+    """Dotted path of a pydantic ``loc`` (union tags dropped), the unit of its field and the model holding the
+    last key (for "unknown key" messages)."""
+    path, unit = "", ""
+    tp: Any = root
+    model: type[BaseModel] | None = root
+    for el in loc:
+        if isinstance(el, int):
+            path += f"[{el}]"
+            tp = _element_type(tp, el)
+            continue
+        models = _models_in(tp)
+        match = next((m for m in models if el in m.model_fields), None)
+        tagged = next((m for m in models if el in _tags_of(m)), None)
+        if match is None and tagged is not None:
+            tp = model = tagged  # a discriminated-union tag, not a key
+            continue
+        path += f".{el}" if path else str(el)
+        if match is None:
+            model = models[0] if len(models) == 1 else model
+            tp = Any
+            continue
+        model = match
+        info = match.model_fields[el]
+        extra = info.json_schema_extra
+        unit = str(extra.get("unit", "")) if isinstance(extra, dict) else ""
+        tp = info.annotation
+    return path, unit, model
+
+
+def _unwrap(tp: Any) -> list[Any]:
+    origin = get_origin(tp)
+    if origin is Annotated:
+        return _unwrap(get_args(tp)[0])
+    if origin is Union or origin is types.UnionType:
+        return [t for a in get_args(tp) for t in _unwrap(a)]
+    return [tp]
+
+
+def _models_in(tp: Any) -> list[type[BaseModel]]:
+    return [t for t in _unwrap(tp) if isinstance(t, type) and issubclass(t, BaseModel)]
+
+
+def _element_type(tp: Any, index: int) -> Any:
+    for t in _unwrap(tp):
+        origin, args = get_origin(t), get_args(t)
+        if origin in (list, tuple, typing.Sequence) and args:
+            if origin is tuple and not (len(args) == 2 and args[1] is Ellipsis):
+                return args[min(index, len(args) - 1)]
+            return args[0]
+    return Any
+
+
+def _tags_of(model: type[BaseModel]) -> tuple[str, ...]:
+    """The values of a model's ``kind: Literal[...]`` discriminator (empty if it has none)."""
+    field = model.model_fields.get("kind")
+    if field is None:
+        return ()
+    return tuple(a for t in _unwrap(field.annotation) if get_origin(t) is Literal for a in get_args(t))
