@@ -228,6 +228,15 @@ class State:
                      omega=jnp.zeros(3), Omega=jnp.full(4, hover_speed(p)))
 
 
+def inv3(M: Array) -> Array:
+    """Inverse of a 3×3 matrix by cofactors (much cheaper under JIT than a LAPACK call for one tiny matrix)."""
+    c0 = jnp.cross(M[1], M[2])
+    c1 = jnp.cross(M[2], M[0])
+    c2 = jnp.cross(M[0], M[1])
+    det = jnp.dot(M[0], c0)
+    return jnp.stack([c0, c1, c2], axis=1) / det
+
+
 def rigid_body_derivative(x: State, F: Array, tau: Array, f_ext: Array, tau_ext: Array,
                           p: QuadrotorParams) -> tuple[Array, Array, Array, Array]:
     """(ṗ, v̇, Ṙ, ω̇) of eqs (6)–(9) with thrust F along b3, body torque τ, inertial force d_v and body torque d_ω.
@@ -238,5 +247,5 @@ def rigid_body_derivative(x: State, F: Array, tau: Array, f_ext: Array, tau_ext:
     v_dot = -p.g * e3 + (F * (x.R @ e3) + f_ext) / p.m
     R_dot = x.R @ so3.hat(x.omega)
     Jw = p.J @ x.omega
-    omega_dot = jnp.linalg.solve(p.J, tau + tau_ext - jnp.cross(x.omega, Jw))
+    omega_dot = inv3(p.J) @ (tau + tau_ext - jnp.cross(x.omega, Jw))
     return x.v, v_dot, R_dot, omega_dot

@@ -185,7 +185,7 @@ class ADSC:
     @property
     def theta_omega0(self) -> Array:
         """Diagonal of the nominal θ_ω0 = J0⁻¹ B0, B0 = diag(K_b, K_b, K_b K_d) (14, corrected: E4)."""
-        return jnp.diagonal(jnp.linalg.solve(self.nominal.J, jnp.diag(model.input_gains(self.nominal))))
+        return jnp.diagonal(model.inv3(self.nominal.J)) * model.input_gains(self.nominal)
 
     def _position_loop(self, x: State, ref: Reference, st: ADSCState) -> tuple[Array, Array, dict[str, Array]]:
         """Eqs (16)–(25), (29'): R_c, u_v and the quantities the adaptation laws need."""
@@ -248,12 +248,12 @@ class ADSC:
         h_w = rbf(s_omega / g.s_ref_omega, g.centres, g.width)
         D_omega_hat = jnp.sum(st.W_omega * h_w, axis=0) if self.rbf_attitude else jnp.zeros(3)  # (52)
         J0 = nom.J
-        F_omega = -jnp.linalg.solve(J0, jnp.cross(x.omega, J0 @ x.omega))  # (14)
+        F_omega = -model.inv3(J0) @ jnp.cross(x.omega, J0 @ x.omega)  # (14)
         q_omega = omega_d_dot - F_omega - D_omega_hat - g.K_omega * s_omega  # (51)
         if self.cancel_cross_term and self.attitude_error == "log":
             q_omega = q_omega - so3.right_jacobian_inv(e_R).T @ e_R  # E16
         # (50): u_ω = θ̂_ω⁻¹ q_ω with θ̂_ω = J0⁻¹B0 diag(ρ̂_ω)
-        u_omega = jnp.linalg.solve(jnp.diag(model.input_gains(nom)), J0 @ q_omega) / st.rho_omega
+        u_omega = (J0 @ q_omega) / model.input_gains(nom) / st.rho_omega
         u_req = jnp.concatenate([jnp.atleast_1d(u_v), u_omega])
         cmd = finish(u_req, R_c, nom, {})
         u_app = cmd.u
