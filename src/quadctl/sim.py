@@ -210,8 +210,10 @@ class Timing:
 def init_carry(controller: Controller, trajectory: Any, x0: State, key: Array) -> Carry:
     """Initial loop state at t = 0."""
     cstate = controller.init(x0, trajectory(jnp.asarray(0.0)))
-    return Carry(k=jnp.asarray(0, dtype=jnp.int32), x=x0, cstate=cstate,
-                 status=jnp.asarray(ExitStatus.RUNNING, dtype=jnp.int32), t_event=jnp.asarray(jnp.nan), key=key)
+    carry = Carry(k=jnp.asarray(0, dtype=jnp.int32), x=x0, cstate=cstate,
+                  status=jnp.asarray(ExitStatus.RUNNING, dtype=jnp.int32), t_event=jnp.asarray(jnp.nan), key=key)
+    # strong dtypes, so that a carry coming back from `advance` has the same type and nothing is recompiled
+    return jax.tree_util.tree_map(lambda a: jnp.asarray(a, dtype=jnp.asarray(a).dtype), carry)
 
 
 def control_period(carry: Carry, controller: Controller, plant: Plant, trajectory: Any, timing: Timing,

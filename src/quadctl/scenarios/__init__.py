@@ -1,5 +1,5 @@
-"""Scenarios: TOML files that fix the plant, the uncertainty, the disturbances, the sensors, the reference and the
-initial state of one experiment, validated at load time and compiled into simulator objects.
+"""Scenarios: TOML files that fix the plant, the uncertainty, the disturbances, the sensors, the reference
+and the initial state of one experiment, validated at load time and compiled into simulator objects.
 
 Load a shipped scenario by name or any file by path::
 
@@ -32,10 +32,11 @@ File layout (every key is optional unless marked *required*; units in brackets; 
     [initial]        position [m] (the reference at t = 0), velocity [m/s], rotation_vector [rad] or
                      euler_deg [deg] (identity), omega [rad/s]
 
-Beyond the field ranges, compiling checks that dt divides control_dt, that both inertias are symmetric positive
-definite and that the rotors can lift the *true* vehicle; a principal-moment triple that violates the triangle
-inequality only warns (the paper's I_zz = 0.1 does). Rotors start at hover speed: the true vehicle's for position
-kinds, the nominal one's (the fixed collective u_v = m0 g / K_b0, spec §5.2) for ``kind = "attitude"``.
+Beyond the field ranges, compiling checks that dt divides control_dt, that both inertias are symmetric
+positive definite and that the rotors can lift the *true* vehicle; principal moments that violate the
+triangle inequality only warn (the paper's I_zz = 0.1 does). Rotors start at hover speed: the true
+vehicle's for position kinds, the nominal one's (the fixed collective u_v = m0 g / K_b0, spec §5.2) for
+``kind = "attitude"``.
 """
 
 from __future__ import annotations
@@ -60,6 +61,7 @@ from quadctl.model import QuadrotorParams, State
 from quadctl.scenarios.schema import (
     AttitudeTrajectory,
     DisturbancesSection,
+    GimbalSection,
     HoverTrajectory,
     MissionTrajectory,
     ScenarioError,
@@ -67,6 +69,7 @@ from quadctl.scenarios.schema import (
     SensorsSection,
     validate,
 )
+from quadctl.testbed import Gimbal
 from quadctl.trajectory import AttitudePulses, Hover, Mission
 
 __all__ = [
@@ -122,17 +125,22 @@ class Scenario:
             data["duration"] = duration
         if seed is not None:
             data["sim"]["seed"] = seed
-        return compile_scenario(validate(data, self.name), self.source)
+        with warnings.catch_warnings():  # the same plant as before: its warnings were given at load time
+            warnings.simplefilter("ignore")
+            return compile_scenario(validate(data, self.name), self.source)
 
 
-# ----------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 # Loading
-# ----------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 
 
 def _shipped() -> dict[str, Any]:
-    return {p.name.removesuffix(".toml"): p for p in resources.files(__name__).iterdir()
-            if p.name.endswith(".toml")}
+    return {
+        p.name.removesuffix(".toml"): p
+        for p in resources.files(__name__).iterdir()
+        if p.name.endswith(".toml")
+    }
 
 
 def list_scenarios() -> list[str]:
@@ -145,8 +153,14 @@ def describe_scenarios() -> list[tuple[str, str, float, str]]:
     rows = []
     for name, path in sorted(_shipped().items()):
         data = tomllib.loads(path.read_text(encoding="utf-8"))
-        rows.append((name, str(data.get("kind", "?")), float(data.get("duration", math.nan)),
-                     str(data.get("description", "")).strip()))
+        rows.append(
+            (
+                name,
+                str(data.get("kind", "?")),
+                float(data.get("duration", math.nan)),
+                str(data.get("description", "")).strip(),
+            )
+        )
     return rows
 
 
@@ -165,30 +179,39 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         if not path.is_file():
             raise ConfigError("scenario", text, "file not found")
         return _load_text(path.read_text(encoding="utf-8"), path.stem, path)
-    raise ConfigError("scenario", text, f"unknown scenario; shipped scenarios: {', '.join(sorted(shipped))} "
-                                        "(or give the path of a .toml file)")
+    raise ConfigError(
+        "scenario",
+        text,
+        f"unknown scenario; shipped scenarios: {', '.join(sorted(shipped))} "
+        "(or give the path of a .toml file)",
+    )
 
 
 def _load_text(text: str, default_name: str, source: Path | None) -> Scenario:
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(default_name, str(source or default_name), None, f"invalid TOML: {exc}",
-                            show_value=False) from None
+        raise ScenarioError(
+            default_name, str(source or default_name), None, f"invalid TOML: {exc}", show_value=False
+        ) from None
     data.setdefault("name", default_name)
     return compile_scenario(validate(data, str(data["name"])), source)
 
 
-# ----------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 # Compiling
-# ----------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 
 
 @contextmanager
-def _routed(scenario: str, rename: Callable[[str], str] = lambda f: f,
-            skip: Callable[[str], bool] = lambda text: False) -> Iterator[list[str]]:
-    """Re-raise a :class:`ConfigError` as a :class:`ScenarioError` (field renamed) and re-issue warnings with the
-    scenario name, except those ``skip`` accepts. Yields the list of warning texts seen (filled on exit)."""
+def _routed(
+    scenario: str,
+    rename: Callable[[str], str] = lambda f: f,
+    skip: Callable[[str], bool] = lambda text: False,
+) -> Iterator[list[str]]:
+    """Re-raise a :class:`ConfigError` as a :class:`ScenarioError` (field renamed) and re-issue warnings
+    with the scenario name, except those ``skip`` accepts. Yields the list of warning texts seen (filled on
+    exit)."""
     seen: list[str] = []
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -214,7 +237,8 @@ def _is_triangle(text: str) -> bool:
 
 
 def _true_field(field: str) -> str:
-    """``plant.inertia`` (from :meth:`QuadrotorParams.perturbed`) → ``plant.true (inertia of the true vehicle)``."""
+    """``plant.inertia`` (from :meth:`QuadrotorParams.perturbed`) → ``plant.true (inertia of the true
+    vehicle)``."""
     return f"plant.true ({field.removeprefix('plant.')} of the true vehicle)"
 
 
@@ -223,28 +247,59 @@ def compile_scenario(spec: ScenarioSpec, source: Path | None = None) -> Scenario
     name = spec.name
     nom, tru = spec.plant.nominal, spec.plant.true
     with _routed(name) as nominal_warnings:
-        nominal = model.make_params(m=nom.mass, J=np.asarray(nom.inertia), K_b=nom.K_b, K_d=nom.K_d,
-                                    l=nom.arm_length, omega_min=nom.omega_min, omega_max=nom.omega_max,
-                                    prefix="plant.nominal")
+        nominal = model.make_params(
+            m=nom.mass,
+            J=np.asarray(nom.inertia),
+            K_b=nom.K_b,
+            K_d=nom.K_d,
+            l=nom.arm_length,
+            omega_min=nom.omega_min,
+            omega_max=nom.omega_max,
+            prefix="plant.nominal",
+        )
     # the true inertia inherits a nominal triangle-inequality violation: report it once
     nominal_triangle = any(_is_triangle(w) for w in nominal_warnings)
     with _routed(name, _true_field, skip=lambda text: nominal_triangle and _is_triangle(text)):
-        true = nominal.perturbed(mass_scale=tru.mass_scale, inertia_scale=tru.inertia_scale,
-                                 J_offdiag=(tru.J_xy, tru.J_xz, tru.J_yz), K_b_scale=tru.K_b_scale,
-                                 K_d_scale=tru.K_d_scale)
+        true = nominal.perturbed(
+            mass_scale=tru.mass_scale,
+            inertia_scale=tru.inertia_scale,
+            J_offdiag=(tru.J_xy, tru.J_xz, tru.J_yz),
+            K_b_scale=tru.K_b_scale,
+            K_d_scale=tru.K_d_scale,
+        )
     with _routed(name):
         timing = sim.Timing.make(spec.duration, dt=spec.sim.dt, control_dt=spec.sim.control_dt)
     trajectory = _trajectory(spec)
     attitude_only = spec.kind == "attitude"
-    plant = sim.Plant(params=true, dist=_disturbances(spec.disturbances, spec.duration),
-                      sensors=_sensors(spec.sensors), attitude_only=attitude_only)
+    plant = sim.Plant(
+        params=true,
+        dist=_disturbances(spec.disturbances, spec.duration),
+        sensors=_sensors(spec.sensors),
+        gimbal=_gimbal(spec.gimbal),
+        attitude_only=attitude_only,
+    )
     hover_speed = model.hover_speed(nominal if attitude_only else true)
     x0 = _initial_state(spec, trajectory, hover_speed)
-    phases = tuple((n, min(t0, spec.duration), min(t1, spec.duration)) for n, t0, t1 in trajectory.phases()
-                   if min(t1, spec.duration) > t0)
-    return Scenario(name=name, description=spec.description.strip(), kind=spec.kind, duration=spec.duration,
-                    seed=spec.sim.seed, nominal=nominal, plant=plant, trajectory=trajectory, timing=timing, x0=x0,
-                    phases=phases, spec=spec, source=source)
+    phases = tuple(
+        (n, min(t0, spec.duration), min(t1, spec.duration))
+        for n, t0, t1 in trajectory.phases()
+        if min(t1, spec.duration) > t0
+    )
+    return Scenario(
+        name=name,
+        description=spec.description.strip(),
+        kind=spec.kind,
+        duration=spec.duration,
+        seed=spec.sim.seed,
+        nominal=nominal,
+        plant=plant,
+        trajectory=trajectory,
+        timing=timing,
+        x0=x0,
+        phases=phases,
+        spec=spec,
+        source=source,
+    )
 
 
 def _arr(x: Any) -> jnp.ndarray:
@@ -252,30 +307,73 @@ def _arr(x: Any) -> jnp.ndarray:
 
 
 def _disturbances(d: DisturbancesSection, duration: float) -> Disturbances:
-    gusts = (Gusts(t0=_arr([g.t0 for g in d.gusts]), T=_arr([g.duration for g in d.gusts]),
-                   V_m=_arr([g.amplitude for g in d.gusts])) if d.gusts else Gusts.none())
-    impacts = (Impacts(t0=_arr([i.t0 for i in d.impacts]), T=_arr([i.duration for i in d.impacts]),
-                       torque=_arr([i.torque for i in d.impacts]), force=_arr([i.force for i in d.impacts]))
-               if d.impacts else Impacts.none())
+    gusts = (
+        Gusts(
+            t0=_arr([g.t0 for g in d.gusts]),
+            T=_arr([g.duration for g in d.gusts]),
+            V_m=_arr([g.amplitude for g in d.gusts]),
+        )
+        if d.gusts
+        else Gusts.none()
+    )
+    impacts = (
+        Impacts(
+            t0=_arr([i.t0 for i in d.impacts]),
+            T=_arr([i.duration for i in d.impacts]),
+            torque=_arr([i.torque for i in d.impacts]),
+            force=_arr([i.force for i in d.impacts]),
+        )
+        if d.impacts
+        else Impacts.none()
+    )
     tb = d.turbulence
     if tb.kind == "sines":
-        turbulence = Turbulence.sines(list(tb.a), list(tb.f), list(tb.phi), tb.axis_phase, tb.t_on,
-                                      duration if tb.t_off is None else tb.t_off)
+        turbulence = Turbulence.sines(
+            list(tb.a),
+            list(tb.f),
+            list(tb.phi),
+            tb.axis_phase,
+            tb.t_on,
+            duration if tb.t_off is None else tb.t_off,
+        )
     elif tb.kind == "dryden":
-        turbulence = Turbulence.dryden(tb.seed, tb.sigma, tb.length, tb.airspeed, tb.t_on,
-                                       duration if tb.t_off is None else tb.t_off)
+        turbulence = Turbulence.dryden(
+            tb.seed, tb.sigma, tb.length, tb.airspeed, tb.t_on, duration if tb.t_off is None else tb.t_off
+        )
     else:
         turbulence = Turbulence.none()
     q = d.torque
     torque = TorqueDisturbance(bias=_arr(q.bias), amp=_arr(q.amp), freq=_arr(q.freq), phase=_arr(q.phase))
-    return Disturbances(tau_m=_arr(d.motor_lag), r_cm=_arr(d.com_offset), r_cp=_arr(d.cp_offset),
-                        C_DA=_arr(d.drag_CDA), rho=_arr(d.air_density), gusts=gusts, turbulence=turbulence,
-                        torque=torque, impacts=impacts)
+    return Disturbances(
+        tau_m=_arr(d.motor_lag),
+        r_cm=_arr(d.com_offset),
+        r_cp=_arr(d.cp_offset),
+        C_DA=_arr(d.drag_CDA),
+        rho=_arr(d.air_density),
+        gusts=gusts,
+        turbulence=turbulence,
+        torque=torque,
+        impacts=impacts,
+    )
+
+
+def _gimbal(gb: GimbalSection | None) -> Gimbal | None:
+    if gb is None or not gb.enabled:
+        return None
+    f = lambda x: jnp.asarray(x, dtype=float)  # noqa: E731
+    return Gimbal(r_g=f([0.0, 0.0, -gb.com_below_pivot]), mass=f(gb.mass), g=f(model.G), c_visc=f(gb.viscous),
+                  c_coul=f(gb.coulomb), omega_s=f(gb.coulomb_smoothing), limit=f(np.radians(gb.limit_deg)),
+                  k_stop=f(gb.stop_stiffness), c_stop=f(gb.stop_damping))
 
 
 def _sensors(s: SensorsSection) -> sim.Sensors:
-    return sim.Sensors(sigma_p=_arr(s.sigma_p), sigma_v=_arr(s.sigma_v), sigma_R=_arr(math.radians(s.sigma_R_deg)),
-                       sigma_gyro=_arr(s.sigma_gyro), gyro_bias=_arr(s.gyro_bias))
+    return sim.Sensors(
+        sigma_p=_arr(s.sigma_p),
+        sigma_v=_arr(s.sigma_v),
+        sigma_R=_arr(math.radians(s.sigma_R_deg)),
+        sigma_gyro=_arr(s.sigma_gyro),
+        gyro_bias=_arr(s.gyro_bias),
+    )
 
 
 def _trajectory(spec: ScenarioSpec) -> Trajectory:
@@ -285,8 +383,13 @@ def _trajectory(spec: ScenarioSpec) -> Trajectory:
         return Mission(**{k: _arr(v) for k, v in fields.items()}, duration=d)
     if isinstance(tr, AttitudeTrajectory):
         point = spec.initial.position if spec.initial.position is not None else (0.0, 0.0, 0.0)
-        return AttitudePulses(amplitude=_arr(np.radians(tr.amplitude_deg)), half_period=_arr(tr.half_period),
-                              start=_arr(tr.start), point=_arr(point), duration=d)
+        return AttitudePulses(
+            amplitude=_arr(np.radians(tr.amplitude_deg)),
+            half_period=_arr(tr.half_period),
+            start=_arr(tr.start),
+            point=_arr(point),
+            duration=d,
+        )
     assert isinstance(tr, HoverTrajectory)
     return Hover(point=_arr(tr.point), psi=_arr(tr.psi), duration=d)
 
@@ -301,5 +404,6 @@ def _initial_state(spec: ScenarioSpec, trajectory: Trajectory, hover_speed: Any)
         R0 = so3.from_euler_zyx(_arr(roll), _arr(pitch), _arr(yaw))
     else:
         R0 = jnp.eye(3)
-    return State(p=_arr(p0), v=_arr(ini.velocity), R=R0, omega=_arr(ini.omega),
-                 Omega=jnp.full(4, hover_speed))
+    return State(
+        p=_arr(p0), v=_arr(ini.velocity), R=R0, omega=_arr(ini.omega), Omega=jnp.full(4, hover_speed)
+    )

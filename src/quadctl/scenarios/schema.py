@@ -1,12 +1,13 @@
 """The schema of a scenario file: pydantic v2 models, one per TOML section, and the error translation.
 
-Every section forbids unknown keys and is frozen. Numbers are strict (``"1.0"`` or ``true`` is not a number) and
-must be finite; ranges are pydantic ``Field`` constraints, so a bad value is reported with its dotted field path
-and the allowed range, e.g. ``scenario paper-mission: plant.true.mass_scale = -1: must be > 0``.
+Every section forbids unknown keys and is frozen. Numbers are strict (``"1.0"`` or ``true`` is not a
+number) and must be finite; ranges are pydantic ``Field`` constraints, so a bad value is reported with its
+dotted field path and the allowed range, e.g.
+``scenario paper-mission: plant.true.mass_scale = -1: must be > 0``.
 
-Defaults reproduce the paper: ``[plant.nominal]`` is Table 2 (= :meth:`QuadrotorParams.paper`), ``[trajectory]``
-of a mission is :meth:`Mission.paper`, and every uncertainty and disturbance is off. The field layout is
-documented in :mod:`quadctl.scenarios`.
+Defaults reproduce the paper: ``[plant.nominal]`` is Table 2 (= :meth:`QuadrotorParams.paper`),
+``[trajectory]`` of a mission is :meth:`Mission.paper`, and every uncertainty and disturbance is off. The
+field layout is documented in :mod:`quadctl.scenarios`.
 """
 
 from __future__ import annotations
@@ -58,11 +59,15 @@ def _f(default: Any, unit: str = "", **constraints: Any) -> Any:
 class ScenarioError(ConfigError):
     """A scenario file is invalid. ``str()`` is ``"scenario NAME: FIELD = VALUE: ALLOWED"``."""
 
-    def __init__(self, scenario: str, field: str, value: object, allowed: str, show_value: bool = True) -> None:
+    def __init__(
+        self, scenario: str, field: str, value: object, allowed: str, show_value: bool = True
+    ) -> None:
         super().__init__(field, value, allowed)
         self.scenario = scenario
         shown = f"{field} = {_short_repr(value)}" if show_value else field
-        self.args = (f"scenario {scenario}: {shown}: {allowed}",)
+        self.args = (
+            f"scenario {scenario}: {shown}: {allowed}" if shown else f"scenario {scenario}: {allowed}",
+        )
 
 
 def _short_repr(value: object, limit: int = 80) -> str:
@@ -74,9 +79,9 @@ class _Section(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
-# ----------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 # [sim], [plant]
-# ----------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 
 
 class SimSection(_Section):
@@ -134,13 +139,13 @@ class PlantSection(_Section):
     true: TruePlant = TruePlant()
 
 
-# ----------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 # [disturbances], [sensors]
-# ----------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 
 
 class Gust(_Section):
-    """``[[disturbances.gusts]]``: a 1-cosine gust starting at t0 [s], lasting duration [s], peak wind [m/s]."""
+    """``[[disturbances.gusts]]``: a 1-cosine gust from t0 [s], lasting duration [s], peak wind [m/s]."""
 
     t0: _NonNeg = _f(..., "s")
     duration: _Pos = _f(..., "s")
@@ -176,13 +181,14 @@ class TurbulenceSines(_Section):
     @model_validator(mode="after")
     def _same_length(self) -> TurbulenceSines:
         if not len(self.a) == len(self.f) == len(self.phi):
-            raise ValueError(f"a, f and phi must have the same length (got {len(self.a)}, {len(self.f)}, "
-                             f"{len(self.phi)})")
+            raise ValueError(
+                f"a, f and phi must have the same length (got {len(self.a)}, {len(self.f)}, {len(self.phi)})"
+            )
         return self
 
 
 class TurbulenceDryden(_Section):
-    """``kind = "dryden"``: seeded Dryden turbulence by spectral representation (:meth:`Turbulence.dryden`)."""
+    """``kind = "dryden"``: seeded Dryden turbulence, spectral representation (:meth:`Turbulence.dryden`)."""
 
     kind: Literal["dryden"]
     seed: Annotated[int, Strict()] = _f(0, "", ge=0)
@@ -193,7 +199,7 @@ class TurbulenceDryden(_Section):
     t_off: _NonNeg | None = _f(None, "s")
 
 
-TurbulenceSpec = Annotated[Union[TurbulenceNone, TurbulenceSines, TurbulenceDryden], Field(discriminator="kind")]  # noqa: UP007
+TurbulenceSpec = Annotated[TurbulenceNone | TurbulenceSines | TurbulenceDryden, Field(discriminator="kind")]
 
 
 class TorqueSection(_Section):
@@ -206,7 +212,7 @@ class TorqueSection(_Section):
 
 
 class DisturbancesSection(_Section):
-    """``[disturbances]``: unmodelled dynamics, aerodynamics, wind and body disturbances (spec §2; all off)."""
+    """``[disturbances]``: unmodelled dynamics, aerodynamics, wind, body disturbances (spec §2; all off)."""
 
     motor_lag: _NonNeg = _f(0.0, "s", le=1.0)
     com_offset: Vec3 = _f((0.0, 0.0, 0.0), "m")
@@ -229,13 +235,13 @@ class SensorsSection(_Section):
     gyro_bias: Vec3 = _f((0.0, 0.0, 0.0), "rad/s")
 
 
-# ----------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 # [trajectory] (one model per kind), [initial]
-# ----------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 
 
 class MissionTrajectory(_Section):
-    """``[trajectory]`` of ``kind = "mission"``: the fields of :class:`quadctl.trajectory.Mission` (spec §5.1)."""
+    """``[trajectory]`` of ``kind = "mission"``: the fields of :class:`~quadctl.trajectory.Mission` (§5.1)."""
 
     kind: Literal["mission"] = "mission"
     altitude: _Pos = _f(5.0, "m")
@@ -257,16 +263,25 @@ class MissionTrajectory(_Section):
         climb, descent = self.altitude / self.v_takeoff, self.altitude / self.v_landing
         t_climbed = self.t_takeoff + climb + self.blend
         checks = [
-            (climb >= self.blend, f"the climb (altitude / v_takeoff = {climb:g} s) must last at least blend = "
-                                  f"{self.blend:g} s"),
-            (descent >= self.blend, f"the descent (altitude / v_landing = {descent:g} s) must last at least "
-                                    f"blend = {self.blend:g} s"),
+            (
+                climb >= self.blend,
+                f"the climb (altitude / v_takeoff = {climb:g} s) must last at least blend = {self.blend:g} s",
+            ),
+            (
+                descent >= self.blend,
+                f"the descent (altitude / v_landing = {descent:g} s) must last at least "
+                f"blend = {self.blend:g} s",
+            ),
             (t_climbed <= self.t_path, f"take-off ends at {t_climbed:g} s, after t_path = {self.t_path:g} s"),
-            (self.t_path_end - self.t_path >= 2 * self.path_blend,
-             f"t_path_end − t_path = {self.t_path_end - self.t_path:g} s must be ≥ 2·path_blend = "
-             f"{2 * self.path_blend:g} s"),
-            (self.t_path_end <= self.t_landing, f"t_landing = {self.t_landing:g} s is before t_path_end = "
-                                                f"{self.t_path_end:g} s"),
+            (
+                self.t_path_end - self.t_path >= 2 * self.path_blend,
+                f"t_path_end − t_path = {self.t_path_end - self.t_path:g} s must be ≥ 2·path_blend = "
+                f"{2 * self.path_blend:g} s",
+            ),
+            (
+                self.t_path_end <= self.t_landing,
+                f"t_landing = {self.t_landing:g} s is before t_path_end = {self.t_path_end:g} s",
+            ),
         ]
         for ok, why in checks:
             if not ok:
@@ -301,15 +316,17 @@ class HoverTrajectory(_Section):
     psi: _Num = _f(0.0, "rad")
 
 
-TrajectorySpec = Annotated[Union[MissionTrajectory, AttitudeTrajectory, HoverTrajectory],  # noqa: UP007
-                           Field(discriminator="kind")]
+TrajectorySpec = Annotated[
+    MissionTrajectory | AttitudeTrajectory | HoverTrajectory,
+    Field(discriminator="kind"),
+]
 
 
 class InitialSection(_Section):
     """``[initial]``: the initial state. Position default: the reference at t = 0; attitude: identity.
 
-    The attitude is a rotation vector [rad] or ZYX Euler angles (roll, pitch, yaw) [deg], not both. Rotors start
-    at hover speed (see :mod:`quadctl.scenarios`).
+    The attitude is a rotation vector [rad] or ZYX Euler angles (roll, pitch, yaw) [deg], not both. Rotors
+    start at hover speed (see :mod:`quadctl.scenarios`).
     """
 
     position: Vec3 | None = _f(None, "m")
@@ -325,6 +342,25 @@ class InitialSection(_Section):
         return self
 
 
+class GimbalSection(_Section):
+    """``[gimbal]``: the 3-DOF testbed's gimbal (:class:`quadctl.testbed.Gimbal`, spec §5.3); attitude kind only.
+
+    Pendulum: CoM ``com_below_pivot`` [m] below the pivot, mass [kg]; joint friction: viscous [N m s/rad] and
+    Coulomb [N m] smoothed over ``coulomb_smoothing`` [rad/s]; roll/pitch stops at ±``limit_deg`` with a
+    spring [N m/rad] and damper [N m s/rad] beyond them; yaw free.
+    """
+
+    enabled: bool = True
+    com_below_pivot: _NonNeg = _f(0.02, "m", le=1.0)
+    mass: _Pos = _f(1.0, "kg")
+    viscous: _NonNeg = _f(0.002, "N m s/rad")
+    coulomb: _NonNeg = _f(0.005, "N m")
+    coulomb_smoothing: _Pos = _f(0.01, "rad/s")
+    limit_deg: _Pos = _f(35.0, "deg", le=89.0)
+    stop_stiffness: _NonNeg = _f(20.0, "N m/rad")
+    stop_damping: _NonNeg = _f(0.5, "N m s/rad")
+
+
 class ScenarioSpec(_Section):
     """A whole scenario file (see :mod:`quadctl.scenarios` for the layout)."""
 
@@ -338,6 +374,13 @@ class ScenarioSpec(_Section):
     sensors: SensorsSection = SensorsSection()
     trajectory: TrajectorySpec
     initial: InitialSection = InitialSection()
+    gimbal: GimbalSection | None = None
+
+    @model_validator(mode="after")
+    def _gimbal_needs_attitude(self) -> ScenarioSpec:
+        if self.gimbal is not None and self.gimbal.enabled and self.kind != "attitude":
+            raise ValueError(f"[gimbal] needs kind = \"attitude\" (got kind = {self.kind!r})")
+        return self
 
     @model_validator(mode="before")
     @classmethod
@@ -345,26 +388,42 @@ class ScenarioSpec(_Section):
         """The ``[trajectory]`` table is read according to the scenario's ``kind``."""
         if isinstance(data, dict) and data.get("kind") in KINDS:
             traj = data.get("trajectory", {})
-            if isinstance(traj, dict) and "kind" not in traj:
+            if isinstance(traj, dict):
+                if traj.get("kind", data["kind"]) != data["kind"]:
+                    raise ValueError(
+                        f"trajectory.kind = {traj['kind']!r} contradicts kind = {data['kind']!r} "
+                        "(leave it out: [trajectory] is read according to kind)"
+                    )
                 data = {**data, "trajectory": {**traj, "kind": data["kind"]}}
         return data
 
 
-# ----------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 # Validation and error translation
-# ----------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 
 
 def validate(data: dict[str, Any], scenario: str) -> ScenarioSpec:
-    """Validate parsed TOML into a :class:`ScenarioSpec`; raise :class:`ScenarioError` for the first problem."""
+    """Validate parsed TOML into a :class:`ScenarioSpec`; raise :class:`ScenarioError` (first problem)."""
     try:
         return ScenarioSpec.model_validate(data)
     except ValidationError as exc:
         errors = exc.errors(include_url=False)
         err = _translate(errors[0], data, scenario)
         if len(errors) > 1:
-            err.args = (f"{err.args[0]} (and {len(errors) - 1} more problem{'s' if len(errors) > 2 else ''})",)
+            err.args = (
+                f"{err.args[0]} (and {len(errors) - 1} more problem{'s' if len(errors) > 2 else ''})",
+            )
         raise err from None
+
+
+#: pydantic error type → (its ``ctx`` key, the symbol shown).
+_BOUNDS = {
+    "greater_than": ("gt", ">"),
+    "greater_than_equal": ("ge", "≥"),
+    "less_than": ("lt", "<"),
+    "less_than_equal": ("le", "≤"),
+}
 
 
 def _translate(error: Any, data: dict[str, Any], scenario: str) -> ScenarioError:
@@ -372,11 +431,9 @@ def _translate(error: Any, data: dict[str, Any], scenario: str) -> ScenarioError
     path, unit, model = _walk(ScenarioSpec, error["loc"])
     unit = f" {unit}" if unit else ""
     kind, ctx, value = error["type"], error.get("ctx", {}), error.get("input")
-    bounds = {"greater_than": ">", "greater_than_equal": "≥", "less_than": "<", "less_than_equal": "≤"}
-    if kind in bounds:
-        limit = ctx[{"greater_than": "gt", "greater_than_equal": "ge", "less_than": "lt",
-                     "less_than_equal": "le"}[kind]]
-        return ScenarioError(scenario, path, value, f"must be {bounds[kind]} {limit:g}{unit}")
+    if kind in _BOUNDS:
+        key, symbol = _BOUNDS[kind]
+        return ScenarioError(scenario, path, value, f"must be {symbol} {ctx[key]:g}{unit}")
     if kind == "extra_forbidden":
         allowed = ", ".join(model.model_fields) if model is not None else "see the documentation"
         key = error["loc"][-1]
@@ -401,14 +458,22 @@ def _translate(error: Any, data: dict[str, Any], scenario: str) -> ScenarioError
         return ScenarioError(scenario, path, value, f"must be {ctx.get('expected')}")
     if kind in ("union_tag_invalid", "union_tag_not_found"):
         tags = ctx.get("expected_tags", "")
-        return ScenarioError(scenario, f"{path}.kind" if path else "kind", ctx.get("tag"), f"must be one of {tags}")
+        return ScenarioError(
+            scenario, f"{path}.kind" if path else "kind", ctx.get("tag"), f"must be one of {tags}"
+        )
     if kind == "string_pattern_mismatch":
-        return ScenarioError(scenario, path, value, "must start with a letter or digit and contain only letters, "
-                                                    "digits, '_', '.' and '-'")
+        return ScenarioError(
+            scenario,
+            path,
+            value,
+            "must start with a letter or digit and contain only letters, digits, '_', '.' and '-'",
+        )
     if kind in ("model_type", "model_attributes_type", "dict_type"):
         return ScenarioError(scenario, path, value, "must be a table (a [section] or {key = value, ...})")
     message = error["msg"].removeprefix("Value error, ")
-    return ScenarioError(scenario, path or "scenario", value, message, show_value=not isinstance(value, dict))
+    return ScenarioError(
+        scenario, path, value, message, show_value=bool(path) and not isinstance(value, dict)
+    )
 
 
 def _walk(root: type[BaseModel], loc: tuple[Any, ...]) -> tuple[str, str, type[BaseModel] | None]:

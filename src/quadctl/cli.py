@@ -1,0 +1,218 @@
+"""The ``quadctl`` command line: run scenarios, list them, reproduce the paper's comparison.
+
+Exit codes: 0 success; 1 a simulation did not complete (it diverged, crashed, ...; its data are still
+shown and saved); 2 invalid input (unknown scenario or controller, a bad scenario file, a bad option),
+reported on stderr as ``error: <message>`` without a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import warnings
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, TextIO
+
+import quadctl
+from quadctl.errors import ConfigError
+
+__all__ = ["build_parser", "main"]
+
+EXIT_OK = 0
+EXIT_NOT_COMPLETED = 1
+EXIT_ERROR = 2
+
+_EPILOG = """\
+examples:
+  quadctl scenarios                                   list the shipped scenarios
+  quadctl simulate hover --controller hover           a 10 s hover on the exact plant
+  quadctl simulate paper-mission --out out/           the paper's mission, saved as out/paper-mission-NAME.npz
+  quadctl simulate my-scenario.toml --duration 5      your own scenario file, first 5 s only
+  quadctl reproduce --out out/                        the mission with every registered controller
+
+Scenario files are TOML; see the shipped ones (quadctl scenarios) and the docstring of quadctl.scenarios for
+every key, its unit and its default. Results are NPZ files readable with quadctl.results.load().
+"""
+
+
+class _Formatter(argparse.RawDescriptionHelpFormatter):
+    """Keeps the epilog's layout and gives sub-command names room for one line each."""
+
+    def __init__(self, prog: str) -> None:
+        super().__init__(prog, max_help_position=28)
+
+
+def _controllers() -> list[str]:
+    from quadctl.controllers.registry import CONTROLLERS
+
+    return sorted(CONTROLLERS)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``quadctl`` (sub-commands simulate, scenarios, reproduce)."""
+    from quadctl.controllers.registry import default_controller
+
+    parser = argparse.ArgumentParser(
+        prog="quadctl",
+        description="Quadrotor tracking control on SE(3): simulate the paper's scenarios with its adaptive "
+        "dynamic surface controller and baselines.",
+        epilog=_EPILOG,
+        formatter_class=_Formatter,
+    )
+    parser.add_argument("--version", action="version", version=f"quadctl {quadctl.__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    p = sub.add_parser(
+        "simulate",
+        help="run one scenario with one controller and print per-phase errors",
+        description="Run one scenario with one controller, print the per-phase error table and how the run "
+        "ended; optionally save the full time series. Exit code 1 if the run did not complete.",
+    )
+    p.add_argument(
+        "scenario",
+        metavar="SCENARIO",
+        help="a shipped scenario name (see 'quadctl scenarios') or the path of a .toml file",
+    )
+    p.add_argument(
+        "--controller",
+        "-c",
+        default=default_controller(),
+        metavar="NAME",
+        help=f"controller to fly: {', '.join(_controllers())} (default: %(default)s)",
+    )
+    p.add_argument(
+        "--out",
+        "-o",
+        type=Path,
+        metavar="DIR",
+        help="save the result as DIR/<scenario>-<controller>.npz (directory created if needed)",
+    )
+    p.add_argument(
+        "--seed", type=int, metavar="N", help="sensor-noise seed (default: the scenario's [sim] seed)"
+    )
+    p.add_argument(
+        "--duration",
+        type=float,
+        metavar="S",
+        help="simulated time in seconds (default: the scenario's duration)",
+    )
+    p.add_argument("--no-progress", action="store_true", help="never show the progress bar")
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser(
+        "scenarios",
+        help="list the shipped scenarios",
+        description="List the scenarios shipped with quadctl, with their kind, duration and description.",
+    )
+    p.set_defaults(func=cmd_scenarios)
+
+    p = sub.add_parser(
+        "reproduce",
+        help="run the paper's mission with every registered controller",
+        description="Run the paper's mission (scenario paper-mission) with every registered controller and "
+        "print the per-phase comparison. (The full reproduction of the paper's figures and tables will "
+        "be added here.)",
+    )
+    p.add_argument(
+        "--out", "-o", type=Path, metavar="DIR", help="save each run as DIR/<scenario>-<controller>.npz"
+    )
+    p.add_argument(
+        "--seed", type=int, default=0, metavar="N", help="sensor-noise seed (default: %(default)s)"
+    )
+    p.add_argument(
+        "--duration", type=float, metavar="S", help="truncate the mission to S seconds (quick checks)"
+    )
+    p.add_argument("--no-progress", action="store_true", help="never show the progress bars")
+    p.set_defaults(func=cmd_reproduce)
+    return parser
+
+
+def cmd_simulate(args: argparse.Namespace, out: TextIO) -> int:
+    """``quadctl simulate``: one run, its table and status; saved with ``--out``."""
+    from quadctl.experiments import result_path, simulate
+    from quadctl.results import summary_table
+    from quadctl.scenarios import load_scenario
+    from quadctl.sim import ExitStatus
+
+    sc = load_scenario(args.scenario)
+    result = simulate(
+        sc, args.controller, seed=args.seed, duration=args.duration, progress=not args.no_progress
+    )
+    print(
+        f"scenario {result.scenario} ({sc.kind}), controller {result.controller}, seed {result.seed}",
+        file=out,
+    )
+    print(summary_table([result]), file=out)
+    print(f"status: {result.message}", file=out)
+    if args.out is not None:
+        path = result.save(result_path(args.out, result.scenario, result.controller))
+        print(f"saved {path}", file=out)
+    return EXIT_OK if result.status == ExitStatus.COMPLETED else EXIT_NOT_COMPLETED
+
+
+def cmd_scenarios(args: argparse.Namespace, out: TextIO) -> int:
+    """``quadctl scenarios``: the shipped scenarios with their descriptions."""
+    import textwrap
+
+    from quadctl.scenarios import describe_scenarios
+
+    rows = describe_scenarios()
+    width = max(len(name) for name, *_ in rows)
+    for name, kind, duration, description in rows:
+        print(f"{name.ljust(width)}  {kind:<8}  {duration:5.1f} s", file=out)
+        for line in textwrap.wrap(" ".join(description.split()), width=100):
+            print(f"{'':{width}}  {line}", file=out)
+    return EXIT_OK
+
+
+def cmd_reproduce(args: argparse.Namespace, out: TextIO) -> int:
+    """``quadctl reproduce``: the mission with every registered controller, one comparison table."""
+    from quadctl.experiments import run_mission_comparison
+    from quadctl.results import summary_table
+
+    results = run_mission_comparison(
+        args.out, seed=args.seed, duration=args.duration, progress=not args.no_progress
+    )
+    print(f"scenario {results[0].scenario if results else 'paper-mission'}, seed {args.seed}", file=out)
+    print(summary_table(results), file=out)
+    for r in results:
+        print(f"{r.controller}: {r.message}", file=out)
+    if args.out is not None:
+        print(f"saved {len(results)} result(s) to {args.out}", file=out)
+    return EXIT_OK
+
+
+def _show_warning(
+    message: Warning | str,
+    category: type[Warning],
+    filename: str,
+    lineno: int,
+    file: TextIO | None = None,
+    line: str | None = None,
+) -> None:
+    print(f"warning: {message}", file=sys.stderr)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``quadctl`` and ``python -m quadctl``; returns the exit code."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, --version, usage errors
+        return int(exc.code) if isinstance(exc.code, int) else EXIT_ERROR
+    with warnings.catch_warnings():
+        warnings.showwarning = _show_warning
+        try:
+            code: Any = args.func(args, sys.stdout)
+        except ConfigError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return EXIT_ERROR
+        except KeyboardInterrupt:
+            print("interrupted", file=sys.stderr)
+            return 130
+    return int(code)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

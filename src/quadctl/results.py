@@ -1,0 +1,451 @@
+"""The result of one simulation run: typed NumPy time series, per-phase metrics, and one file format.
+
+:meth:`SimResult.from_run` turns what :func:`quadctl.sim.run` returns (final carry and records) into a frozen
+:class:`SimResult`; :meth:`SimResult.metrics` computes the per-phase error metrics; :meth:`SimResult.save` and
+:func:`load` write and read the file format below; :func:`summary_table` formats results for the terminal.
+
+Sample k is the state at t_k = k·control_dt with the reference and command of that control period; it
+stands for the interval [t_k, t_{k+1}) (zero-order hold), with t_N = ``t_end``.
+
+File format (NPZ, ``numpy.savez``, no pickles; N samples)
+--------------------------------------------------------
+================  ============  =====================================================================
+key               shape         meaning [unit]
+================  ============  =====================================================================
+``t``             (N,)          sample time [s]
+``p``, ``v``      (N, 3)        true position [m] and velocity [m/s], inertial frame (z up)
+``R``             (N, 3, 3)     true attitude, body → inertial
+``omega``         (N, 3)        true body rate [rad/s]
+``Omega``         (N, 4)        true rotor speeds [rad/s]
+``p_d``           (N, 3)        reference position [m]
+``v_d``, ``a_d``  (N, 3)        reference velocity [m/s] and acceleration [m/s²]
+``psi_d``         (N,)          reference heading [rad]
+``R_ref``         (N, 3, 3)     reference attitude (the raw command of attitude-only tests)
+``R_c``           (N, 3, 3)     attitude the controller commanded
+``omega_cmd``     (N, 4)        rotor speed commands after the mixer [rad/s]
+``u``             (N, 4)        applied input u = M_u Ω² [rad²/s²] (eq 15, corrected)
+``euler``         (N, 3)        ZYX Euler angles (roll, pitch, yaw) of ``R`` [deg]
+``euler_c``       (N, 3)        ZYX Euler angles of ``R_c`` [deg]
+``internals/K``   (N, ...)      controller internal ``K`` (one key per internal; nested dicts joined by ``/``)
+``meta``          () str        JSON: ``format`` (= :data:`FORMAT`), ``quadctl_version``, ``scenario``,
+                                ``controller``, ``seed``, ``status`` (ExitStatus name), ``t_end`` [s],
+                                ``message``, ``phases`` ([[name, t0, t1], ...] [s]), ``attitude_only``
+================  ============  =====================================================================
+
+Files are written atomically: to a temporary file in the target directory, flushed and fsync-ed, then renamed
+over the target with :func:`os.replace`, so a reader never sees a partial file.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import tempfile
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import quadctl
+from quadctl import so3
+from quadctl.errors import ConfigError
+from quadctl.sim import Carry, ExitStatus
+
+__all__ = ["ARRAY_FIELDS", "FORMAT", "SimResult", "load", "summary_table"]
+
+#: Value of ``meta["format"]`` in files written by :meth:`SimResult.save`.
+FORMAT = "quadctl.SimResult/1"
+#: The time-series fields of :class:`SimResult`, in file order.
+ARRAY_FIELDS = (
+    "t",
+    "p",
+    "v",
+    "R",
+    "omega",
+    "Omega",
+    "p_d",
+    "v_d",
+    "a_d",
+    "psi_d",
+    "R_ref",
+    "R_c",
+    "omega_cmd",
+    "u",
+    "euler",
+    "euler_c",
+)
+_AXES = ("x", "y", "z")
+_EULER_AXES = ("roll", "pitch", "yaw")
+
+
+@dataclass(frozen=True, eq=False)
+class SimResult:
+    """One run, as NumPy arrays with a leading time axis (N samples; see the module docstring for units).
+
+    ``status`` is how the run ended (``COMPLETED`` if it reached the end), ``t_end`` [s] the time it ended and
+    ``message`` says when and why, e.g. ``"stopped at t = 12.345 s: crashed (...)"``. ``phases`` are
+    (name, t0 [s], t1 [s]) for :meth:`metrics`. ``attitude_only`` marks gimbal runs (p and v frozen).
+    """
+
+    scenario: str
+    controller: str
+    seed: int
+    status: ExitStatus
+    t_end: float
+    message: str
+    phases: tuple[tuple[str, float, float], ...]
+    attitude_only: bool
+    t: np.ndarray  # (N,) s
+    p: np.ndarray  # (N, 3) m
+    v: np.ndarray  # (N, 3) m/s
+    R: np.ndarray  # (N, 3, 3)
+    omega: np.ndarray  # (N, 3) rad/s
+    Omega: np.ndarray  # (N, 4) rad/s
+    p_d: np.ndarray  # (N, 3) m
+    v_d: np.ndarray  # (N, 3) m/s
+    a_d: np.ndarray  # (N, 3) m/s²
+    psi_d: np.ndarray  # (N,) rad
+    R_ref: np.ndarray  # (N, 3, 3)
+    R_c: np.ndarray  # (N, 3, 3)
+    omega_cmd: np.ndarray  # (N, 4) rad/s
+    u: np.ndarray  # (N, 4) rad²/s²
+    euler: np.ndarray  # (N, 3) deg
+    euler_c: np.ndarray  # (N, 3) deg
+    internals: dict[str, np.ndarray]  # each (N, ...)
+
+    # --------------------------------------------------------------------------------------------------------
+    # construction
+    # --------------------------------------------------------------------------------------------------------
+
+    @staticmethod
+    def from_run(
+        carry: Carry,
+        records: dict[str, Any],
+        *,
+        scenario: str,
+        controller: str,
+        seed: int,
+        phases: tuple[tuple[str, float, float], ...] | list[tuple[str, float, float]],
+        control_dt: float,
+    ) -> SimResult:
+        """Build a result from ``sim.run(...)``'s ``(carry, records)`` of a single (unbatched) run.
+
+        ``control_dt`` [s] is the control period (``timing.control_dt``); it sets ``t_end`` of a completed
+        run.
+        """
+        rec = jax.tree_util.tree_map(np.asarray, records)
+        x, ref, cmd = rec["x"], rec["ref"], rec["cmd"]
+        t = np.asarray(rec["t"], dtype=float)
+        status = ExitStatus(int(carry.status))
+        if status == ExitStatus.RUNNING:
+            status = ExitStatus.COMPLETED
+        if status == ExitStatus.COMPLETED:
+            t_end = float(t[-1] + control_dt) if t.size else 0.0
+            message = f"completed at t = {t_end:.3f} s"
+        else:
+            t_end = float(carry.t_event)
+            message = f"stopped at t = {t_end:.3f} s: {status.describe()}"
+        return SimResult(
+            scenario=scenario,
+            controller=controller,
+            seed=int(seed),
+            status=status,
+            t_end=t_end,
+            message=message,
+            phases=tuple((str(n), float(a), float(b)) for n, a, b in phases),
+            attitude_only=bool(getattr(ref, "attitude_only", False)),
+            t=t,
+            p=x.p,
+            v=x.v,
+            R=x.R,
+            omega=x.omega,
+            Omega=x.Omega,
+            p_d=ref.p,
+            v_d=ref.v,
+            a_d=ref.a,
+            psi_d=ref.psi,
+            R_ref=ref.R,
+            R_c=cmd.R_c,
+            omega_cmd=cmd.omega_cmd,
+            u=cmd.u,
+            euler=_euler_deg(x.R),
+            euler_c=_euler_deg(cmd.R_c),
+            internals=_flatten(cmd.internals),
+        )
+
+    # --------------------------------------------------------------------------------------------------------
+    # metrics
+    # --------------------------------------------------------------------------------------------------------
+
+    @property
+    def n(self) -> int:
+        """Number of samples."""
+        return int(self.t.shape[0])
+
+    def weights(self) -> np.ndarray:
+        """Length [s] of the interval each sample stands for: t_{k+1} − t_k, with t_N = ``t_end``."""
+        return np.diff(np.append(self.t, max(self.t_end, float(self.t[-1]) if self.n else 0.0)))
+
+    def metrics(self) -> dict[str, dict[str, float]]:
+        """Error metrics per phase (plus ``"total"`` when there are several phases).
+
+        Keys of each phase's dict (NaN where the phase has no samples, e.g. after a crash):
+
+        * ``T``: time covered by samples in the phase [s];
+        * ``pos.{x,y,z,norm}.{rms,max,iae}``: position error e_p = p − p_d per axis and its norm: RMS [m],
+          max |·| [m], IAE = ∫|·| dt [m s] (left out for attitude-only runs, where p is frozen);
+        * ``att_c.{rms,max,iae}``: geodesic angle between R and the controller's R_c [deg, deg, deg s];
+        * ``att_ref.{rms,max,iae}``: geodesic angle between R and the reference R_ref [deg, deg, deg s]
+          (the primary Table-4 metric IAE_geo, spec §5.2);
+        * ``eul_c.{roll,pitch,yaw,sum}.iae`` and ``eul_ref.{...}.iae``: ∫|wrap(Θ_c,i − Θ_i)| dt of ZYX Euler
+          angles [deg s], against R_c and R_ref (``sum`` over the axes is IAE_eul of spec §5.2).
+        """
+        w = self.weights()
+        e_p = self.p - self.p_d
+        series: dict[str, np.ndarray] = {}
+        if not self.attitude_only:
+            for i, ax in enumerate(_AXES):
+                series[f"pos.{ax}"] = e_p[:, i]
+            series["pos.norm"] = np.linalg.norm(e_p, axis=1)
+        series["att_c"] = _geodesic_deg(self.R_c, self.R)
+        series["att_ref"] = _geodesic_deg(self.R_ref, self.R)
+        euler_ref = _euler_deg(self.R_ref)
+        for name, target in (("eul_c", self.euler_c), ("eul_ref", euler_ref)):
+            err = np.abs(_wrap_deg(target - self.euler))
+            for i, ax in enumerate(_EULER_AXES):
+                series[f"{name}.{ax}"] = err[:, i]
+            series[f"{name}.sum"] = err.sum(axis=1)
+        phases = list(self.phases)
+        if len(phases) != 1:
+            phases.append(("total", 0.0, max(self.t_end, phases[-1][2] if phases else 0.0)))
+        return {name: _phase_metrics(self.t, w, series, t0, t1) for name, t0, t1 in phases}
+
+    # --------------------------------------------------------------------------------------------------------
+    # file format
+    # --------------------------------------------------------------------------------------------------------
+
+    def meta(self) -> dict[str, Any]:
+        """The JSON-serialisable metadata stored under ``meta``."""
+        return {
+            "format": FORMAT,
+            "quadctl_version": quadctl.__version__,
+            "scenario": self.scenario,
+            "controller": self.controller,
+            "seed": self.seed,
+            "status": self.status.name,
+            "t_end": self.t_end,
+            "message": self.message,
+            "phases": [list(p) for p in self.phases],
+            "attitude_only": self.attitude_only,
+        }
+
+    def save(self, path: str | os.PathLike[str]) -> Path:
+        """Write the NPZ file of the module docstring atomically; returns the path written."""
+        path = Path(path)
+        arrays = {k: np.asarray(getattr(self, k)) for k in ARRAY_FIELDS}
+        arrays.update({f"internals/{k}": np.asarray(v) for k, v in self.internals.items()})
+        arrays["meta"] = np.asarray(json.dumps(self.meta(), ensure_ascii=False))
+        _atomic_savez(path, arrays)
+        return path
+
+    def __eq__(self, other: object) -> bool:
+        """Exact equality of metadata and every array (NaNs equal)."""
+        if not isinstance(other, SimResult):
+            return NotImplemented
+        scalars = [f.name for f in fields(self) if f.name not in ARRAY_FIELDS and f.name != "internals"]
+        return (
+            all(getattr(self, k) == getattr(other, k) for k in scalars)
+            and all(_same(getattr(self, k), getattr(other, k)) for k in ARRAY_FIELDS)
+            and self.internals.keys() == other.internals.keys()
+            and all(_same(self.internals[k], other.internals[k]) for k in self.internals)
+        )
+
+    __hash__ = None  # type: ignore[assignment]
+
+
+def load(path: str | os.PathLike[str]) -> SimResult:
+    """Read a file written by :meth:`SimResult.save` (raises :class:`ConfigError` if it is not one)."""
+    path = Path(path)
+    if not path.is_file():
+        raise ConfigError("result file", str(path), "file not found")
+    with np.load(path, allow_pickle=False) as z:
+        if "meta" not in z.files:
+            raise ConfigError(
+                "result file", str(path), f"is not a quadctl result (no 'meta'; expected {FORMAT})"
+            )
+        meta = json.loads(str(z["meta"]))
+        if meta.get("format") != FORMAT:
+            raise ConfigError(
+                "result file", str(path), f"has format {meta.get('format')!r}, expected {FORMAT!r}"
+            )
+        arrays = {k: z[k] for k in ARRAY_FIELDS}
+        internals = {k.removeprefix("internals/"): z[k] for k in z.files if k.startswith("internals/")}
+    return SimResult(
+        scenario=meta["scenario"],
+        controller=meta["controller"],
+        seed=int(meta["seed"]),
+        status=ExitStatus[meta["status"]],
+        t_end=float(meta["t_end"]),
+        message=meta["message"],
+        phases=tuple((str(n), float(a), float(b)) for n, a, b in meta["phases"]),
+        attitude_only=bool(meta["attitude_only"]),
+        internals=internals,
+        **arrays,
+    )
+
+
+def summary_table(results: list[SimResult] | tuple[SimResult, ...]) -> str:
+    """Plain-text table: one row per phase and controller with the time covered [s], RMS and max position
+    error [m], and max and IAE of the attitude error [deg, deg s].
+
+    The attitude error is the geodesic angle to the controller's R_c for position runs and to the reference
+    R_ref (the raw command) for attitude-only runs.
+    """
+    head = ("phase", "controller", "T [s]", "e_p RMS [m]", "e_p max [m]", "e_R max [deg]", "IAE_R [deg s]")
+    rows: list[tuple[str, ...]] = []
+    per_result = [(r, r.metrics()) for r in results]
+    phase_names: list[str] = []
+    for _, m in per_result:
+        phase_names += [p for p in m if p not in phase_names]
+    for phase in phase_names:
+        for r, m in per_result:
+            if phase not in m:
+                continue
+            q = m[phase]
+            att = "att_ref" if r.attitude_only else "att_c"
+            pos = ("-", "-") if r.attitude_only else (_fmt(q["pos.norm.rms"], 3), _fmt(q["pos.norm.max"], 3))
+            rows.append(
+                (
+                    phase,
+                    r.controller,
+                    _fmt(q["T"], 2),
+                    *pos,
+                    _fmt(q[f"{att}.max"], 2),
+                    _fmt(q[f"{att}.iae"], 1),
+                )
+            )
+    widths = [max(len(h), *(len(row[i]) for row in rows)) if rows else len(h) for i, h in enumerate(head)]
+    lines = [
+        "  ".join(
+            h.ljust(w) if i < 2 else h.rjust(w) for i, (h, w) in enumerate(zip(head, widths, strict=True))
+        )
+    ]
+    lines.append("  ".join("-" * w for w in widths))
+    lines += [
+        "  ".join(
+            c.ljust(w) if i < 2 else c.rjust(w) for i, (c, w) in enumerate(zip(row, widths, strict=True))
+        )
+        for row in rows
+    ]
+    kinds = {r.attitude_only for r in results}
+    lines.append(
+        "e_R: geodesic attitude error to "
+        + " / ".join(["the reference R_ref" if k else "the commanded R_c" for k in sorted(kinds)])
+    )
+    return "\n".join(lines)
+
+
+# ------------------------------------------------------------------------------------------------------------
+# helpers
+# ------------------------------------------------------------------------------------------------------------
+
+
+def _fmt(x: float, digits: int) -> str:
+    return "-" if not np.isfinite(x) else f"{x:.{digits}f}"
+
+
+def _same(a: np.ndarray, b: np.ndarray) -> bool:
+    a, b = np.asarray(a), np.asarray(b)
+    if a.shape != b.shape or a.dtype != b.dtype:
+        return False
+    return bool(np.array_equal(a, b, equal_nan=a.dtype.kind in "fc"))
+
+
+def _flatten(tree: Any, prefix: str = "") -> dict[str, np.ndarray]:
+    """Nested dicts of arrays → ``{"a/b": array}``."""
+    if isinstance(tree, dict):
+        out: dict[str, np.ndarray] = {}
+        for k, v in tree.items():
+            out.update(_flatten(v, f"{prefix}{k}/"))
+        return out
+    return {prefix.rstrip("/"): np.asarray(tree)}
+
+
+_euler_zyx = jax.jit(so3.euler_zyx)
+_geodesic_angle = jax.jit(so3.geodesic_angle)
+
+
+def _euler_deg(R: np.ndarray) -> np.ndarray:
+    """ZYX Euler angles (roll, pitch, yaw) [deg] of a stack of rotation matrices (..., 3, 3)."""
+    return np.degrees(np.asarray(_euler_zyx(jnp.asarray(R))))
+
+
+def _geodesic_deg(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """Geodesic angle ‖log(Aᵀ B)‖ [deg] between two stacks of rotation matrices."""
+    return np.degrees(np.asarray(_geodesic_angle(jnp.asarray(A), jnp.asarray(B))))
+
+
+def _wrap_deg(a: np.ndarray) -> np.ndarray:
+    """Wrap angles [deg] to (−180, 180]."""
+    return 180.0 - np.mod(180.0 - a, 360.0)
+
+
+def _phase_metrics(
+    t: np.ndarray, w: np.ndarray, series: dict[str, np.ndarray], t0: float, t1: float
+) -> dict[str, float]:
+    """RMS, max |·| and IAE of each series over the samples with t0 ≤ t_k < t1 (time-weighted)."""
+    eps = 1e-9 * max(1.0, abs(t1))
+    mask = (t >= t0 - eps) & (t < t1 - eps)
+    wk = w[mask]
+    T = float(wk.sum())
+    out: dict[str, float] = {"T": T}
+    for name, s in series.items():
+        e = np.abs(s[mask])
+        if e.size == 0 or T <= 0:
+            out[f"{name}.rms"] = out[f"{name}.max"] = out[f"{name}.iae"] = float("nan")
+            continue
+        out[f"{name}.rms"] = float(np.sqrt(np.sum(wk * e * e) / T))
+        out[f"{name}.max"] = float(np.max(e))
+        out[f"{name}.iae"] = float(np.sum(wk * e))
+    return out
+
+
+def _file_mode(path: Path) -> int:
+    """Permissions for a new file at ``path``: those of the file it replaces, else 0o666 less the umask."""
+    try:
+        return path.stat().st_mode & 0o7777
+    except OSError:
+        umask = os.umask(0)
+        os.umask(umask)
+        return 0o666 & ~umask
+
+
+def _atomic_savez(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    """``np.savez`` to a temporary file next to ``path``, fsync, then ``os.replace`` it over ``path``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp_name = None
+    try:
+        with tempfile.NamedTemporaryFile(
+            delete=False, dir=path.parent, prefix=f".{path.name}.", suffix=".tmp"
+        ) as tmp:
+            tmp_name = tmp.name
+            os.chmod(tmp_name, _file_mode(path))
+            np.savez(tmp, **arrays)
+            tmp.flush()
+            os.fsync(tmp.fileno())
+        os.replace(tmp_name, path)
+    except BaseException:
+        if tmp_name is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp_name)
+        raise
+    with contextlib.suppress(OSError):  # make the rename durable (POSIX); not possible on every platform
+        fd = os.open(path.parent, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
