@@ -57,21 +57,41 @@ class Turbulence:
 
     @staticmethod
     def none() -> Turbulence:
-        return Turbulence(a=jnp.zeros((3, 1)), f=jnp.zeros((3, 1)), phi=jnp.zeros((3, 1)), t_on=jnp.asarray(0.0),
-                          t_off=jnp.asarray(0.0))
+        return Turbulence(
+            a=jnp.zeros((3, 1)),
+            f=jnp.zeros((3, 1)),
+            phi=jnp.zeros((3, 1)),
+            t_on=jnp.asarray(0.0),
+            t_off=jnp.asarray(0.0),
+        )
 
     @staticmethod
-    def sines(a: list[float], f: list[float], phi: list[float], axis_phase: float, t_on: float,
-              t_off: float) -> Turbulence:
+    def sines(
+        a: list[float], f: list[float], phi: list[float], axis_phase: float, t_on: float, t_off: float
+    ) -> Turbulence:
         """The same sines on every axis i, shifted by ``axis_phase · i`` (spec §2: 1.7 rad)."""
         a_, f_, p_ = (np.asarray(x, dtype=float) for x in (a, f, phi))
         phase = p_[None, :] + axis_phase * np.arange(3)[:, None]
-        return Turbulence(a=jnp.asarray(np.tile(a_, (3, 1))), f=jnp.asarray(np.tile(f_, (3, 1))),
-                          phi=jnp.asarray(phase), t_on=jnp.asarray(float(t_on)), t_off=jnp.asarray(float(t_off)))
+        return Turbulence(
+            a=jnp.asarray(np.tile(a_, (3, 1))),
+            f=jnp.asarray(np.tile(f_, (3, 1))),
+            phi=jnp.asarray(phase),
+            t_on=jnp.asarray(float(t_on)),
+            t_off=jnp.asarray(float(t_off)),
+        )
 
     @staticmethod
-    def dryden(seed: int, sigma: tuple[float, float, float], length: tuple[float, float, float], airspeed: float,
-               t_on: float, t_off: float, n_modes: int = 32, f_min: float = 0.01, f_max: float = 5.0) -> Turbulence:
+    def dryden(
+        seed: int,
+        sigma: tuple[float, float, float],
+        length: tuple[float, float, float],
+        airspeed: float,
+        t_on: float,
+        t_off: float,
+        n_modes: int = 32,
+        f_min: float = 0.01,
+        f_max: float = 5.0,
+    ) -> Turbulence:
         """Seeded Dryden turbulence by spectral representation.
 
         Each axis is Σ_k √(2 Φ(ω_k) Δω_k) sin(ω_k t + φ_k) with φ_k uniform on [0, 2π) from ``seed``, ω_k log-spaced
@@ -87,8 +107,13 @@ class Turbulence:
             psd = s**2 * (2 * L / (np.pi * airspeed)) / (1 + (L * wc / airspeed) ** 2)
             a[i] = np.sqrt(2 * psd * dw)
         phi = rng.uniform(0, 2 * np.pi, size=(3, n_modes))
-        return Turbulence(a=jnp.asarray(a), f=jnp.asarray(np.tile(wc / (2 * np.pi), (3, 1))), phi=jnp.asarray(phi),
-                          t_on=jnp.asarray(float(t_on)), t_off=jnp.asarray(float(t_off)))
+        return Turbulence(
+            a=jnp.asarray(a),
+            f=jnp.asarray(np.tile(wc / (2 * np.pi), (3, 1))),
+            phi=jnp.asarray(phi),
+            t_on=jnp.asarray(float(t_on)),
+            t_off=jnp.asarray(float(t_off)),
+        )
 
     def __call__(self, t: Array) -> Array:
         on = (t >= self.t_on) & (t <= self.t_off)
@@ -162,9 +187,17 @@ class Disturbances:
     @staticmethod
     def none() -> Disturbances:
         z = jnp.zeros(3)
-        return Disturbances(tau_m=jnp.asarray(0.0), r_cm=z, r_cp=z, C_DA=z, rho=jnp.asarray(1.225),
-                            gusts=Gusts.none(), turbulence=Turbulence.none(), torque=TorqueDisturbance.none(),
-                            impacts=Impacts.none())
+        return Disturbances(
+            tau_m=jnp.asarray(0.0),
+            r_cm=z,
+            r_cp=z,
+            C_DA=z,
+            rho=jnp.asarray(1.225),
+            gusts=Gusts.none(),
+            turbulence=Turbulence.none(),
+            torque=TorqueDisturbance.none(),
+            impacts=Impacts.none(),
+        )
 
     def wind(self, t: Array) -> Array:
         """Wind velocity w(t) in the inertial frame [m/s]."""

@@ -50,55 +50,97 @@ class QuadrotorParams:
     def paper(I_zz: float = 0.1) -> QuadrotorParams:
         """Table 2 values: I_xx = I_yy = 0.01, I_zz = 0.1 (or the physical 0.02), m = 1, K_b = 5e-4, l = 0.5,
         K_d = 0.1, Ω ∈ [10, 110] rad/s (the limits are our choice, E22)."""
-        return make_params(m=1.0, J=np.diag([0.01, 0.01, I_zz]), K_b=5e-4, K_d=0.1, l=0.5,
-                           omega_min=10.0, omega_max=110.0)
+        return make_params(
+            m=1.0, J=np.diag([0.01, 0.01, I_zz]), K_b=5e-4, K_d=0.1, l=0.5, omega_min=10.0, omega_max=110.0
+        )
 
-    def perturbed(self, mass_scale: float = 1.0, inertia_scale: float = 1.0,
-                  J_offdiag: tuple[float, float, float] = (0.0, 0.0, 0.0), K_b_scale: float = 1.0,
-                  K_d_scale: float = 1.0) -> QuadrotorParams:
+    def perturbed(
+        self,
+        mass_scale: float = 1.0,
+        inertia_scale: float = 1.0,
+        J_offdiag: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        K_b_scale: float = 1.0,
+        K_d_scale: float = 1.0,
+    ) -> QuadrotorParams:
         """A *true* plant that differs from this *nominal* one by the given uncertainty.
 
         ``J_offdiag`` = (J_xy, J_xz, J_yz) [kg m²] is added symmetrically after scaling the inertia.
         """
         jxy, jxz, jyz = J_offdiag
         off = np.array([[0.0, jxy, jxz], [jxy, 0.0, jyz], [jxz, jyz, 0.0]])
-        return make_params(m=float(self.m) * mass_scale, J=np.asarray(self.J) * inertia_scale + off,
-                           K_b=float(self.K_b) * K_b_scale, K_d=float(self.K_d) * K_d_scale, l=float(self.l),
-                           omega_min=float(self.omega_min), omega_max=float(self.omega_max), g=float(self.g))
+        return make_params(
+            m=float(self.m) * mass_scale,
+            J=np.asarray(self.J) * inertia_scale + off,
+            K_b=float(self.K_b) * K_b_scale,
+            K_d=float(self.K_d) * K_d_scale,
+            l=float(self.l),
+            omega_min=float(self.omega_min),
+            omega_max=float(self.omega_max),
+            g=float(self.g),
+        )
 
     def with_(self, **changes: object) -> QuadrotorParams:
         """Copy with fields replaced (arrays are converted)."""
         return replace(self, **{k: jnp.asarray(v, dtype=float) for k, v in changes.items()})
 
 
-def make_params(m: float, J: np.ndarray, K_b: float, K_d: float, l: float, omega_min: float, omega_max: float,
-                g: float = G, prefix: str = "plant") -> QuadrotorParams:
+def make_params(
+    m: float,
+    J: np.ndarray,
+    K_b: float,
+    K_d: float,
+    l: float,
+    omega_min: float,
+    omega_max: float,
+    g: float = G,
+    prefix: str = "plant",
+) -> QuadrotorParams:
     """Validate and build :class:`QuadrotorParams`; errors name ``prefix.field`` and the allowed range."""
     J = np.asarray(J, dtype=float)
     require(np.isfinite(m) and m > 0, f"{prefix}.mass", m, "must be a finite number > 0 kg")
     require(J.shape == (3, 3), f"{prefix}.inertia", J.shape, "must be a 3×3 matrix")
-    require(bool(np.all(np.isfinite(J))) and np.allclose(J, J.T, atol=1e-12), f"{prefix}.inertia", J.tolist(),
-            "must be finite and symmetric")
+    require(
+        bool(np.all(np.isfinite(J))) and np.allclose(J, J.T, atol=1e-12),
+        f"{prefix}.inertia",
+        J.tolist(),
+        "must be finite and symmetric",
+    )
     eig = np.linalg.eigvalsh(J)
-    require(eig.min() > 0, f"{prefix}.inertia", J.tolist(), "must be positive definite (all principal moments > 0)")
+    require(
+        eig.min() > 0,
+        f"{prefix}.inertia",
+        J.tolist(),
+        "must be positive definite (all principal moments > 0)",
+    )
     if eig[2] > eig[0] + eig[1] + 1e-12:
-        warnings.warn(f"{prefix}.inertia: principal moments {eig.round(5).tolist()} violate the triangle inequality "
-                      "I3 ≤ I1 + I2 (physically impossible; the paper's Table 2 value I_zz = 0.1 does this)",
-                      stacklevel=2)
+        warnings.warn(
+            f"{prefix}.inertia: principal moments {eig.round(5).tolist()} violate the triangle inequality "
+            "I3 ≤ I1 + I2 (physically impossible; the paper's Table 2 value I_zz = 0.1 does this)",
+            stacklevel=2,
+        )
     require(np.isfinite(K_b) and K_b > 0, f"{prefix}.K_b", K_b, "must be > 0 N s²/rad²")
     require(np.isfinite(K_d) and K_d > 0, f"{prefix}.K_d", K_d, "must be > 0 m")
     require(np.isfinite(l) and l > 0, f"{prefix}.arm_length", l, "must be > 0 m")
     require(np.isfinite(omega_min) and omega_min >= 0, f"{prefix}.omega_min", omega_min, "must be ≥ 0 rad/s")
-    require(np.isfinite(omega_max) and omega_max > omega_min, f"{prefix}.omega_max", omega_max,
-            f"must be > omega_min = {omega_min} rad/s")
+    require(
+        np.isfinite(omega_max) and omega_max > omega_min,
+        f"{prefix}.omega_max",
+        omega_max,
+        f"must be > omega_min = {omega_min} rad/s",
+    )
     require(np.isfinite(g) and g > 0, f"{prefix}.g", g, "must be > 0 m/s²")
     t_w = 4 * K_b * omega_max**2 / (m * g)
-    require(t_w > 1.0, f"{prefix}.omega_max", omega_max,
-            f"rotors cannot lift the vehicle: thrust/weight = {t_w:.3f}, need omega_max > "
-            f"{np.sqrt(m * g / (4 * K_b)):.2f} rad/s")
+    require(
+        t_w > 1.0,
+        f"{prefix}.omega_max",
+        omega_max,
+        f"rotors cannot lift the vehicle: thrust/weight = {t_w:.3f}, need omega_max > "
+        f"{np.sqrt(m * g / (4 * K_b)):.2f} rad/s",
+    )
     f = lambda x: jnp.asarray(x, dtype=float)  # noqa: E731
-    return QuadrotorParams(m=f(m), J=f(J), K_b=f(K_b), K_d=f(K_d), l=f(l), omega_min=f(omega_min),
-                           omega_max=f(omega_max), g=f(g))
+    return QuadrotorParams(
+        m=f(m), J=f(J), K_b=f(K_b), K_d=f(K_d), l=f(l), omega_min=f(omega_min), omega_max=f(omega_max), g=f(g)
+    )
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -110,12 +152,14 @@ def allocation_matrix(p: QuadrotorParams) -> Array:
     """A of eq (5): [F, τ_p, τ_q, τ_r] = A [f1, f2, f3, f4]."""
     l, K_d = p.l, p.K_d
     z = 0.0 * l
-    return jnp.stack([
-        jnp.stack([1.0 + z, 1.0 + z, 1.0 + z, 1.0 + z]),
-        jnp.stack([z, l, z, -l]),
-        jnp.stack([-l, z, l, z]),
-        jnp.stack([K_d, -K_d, K_d, -K_d]),
-    ])
+    return jnp.stack(
+        [
+            jnp.stack([1.0 + z, 1.0 + z, 1.0 + z, 1.0 + z]),
+            jnp.stack([z, l, z, -l]),
+            jnp.stack([-l, z, l, z]),
+            jnp.stack([K_d, -K_d, K_d, -K_d]),
+        ]
+    )
 
 
 def allocation_inverse(F: Array, tau: Array, p: QuadrotorParams) -> Array:
@@ -138,12 +182,14 @@ def body_wrench(Omega: Array, p: QuadrotorParams) -> tuple[Array, Array]:
 def input_matrix(l: Array) -> Array:
     """M_u of the corrected eq (15): u = [u_v; u_ω] = M_u [Ω1², Ω2², Ω3², Ω4²] (erratum E4)."""
     z = 0.0 * l
-    return jnp.stack([
-        jnp.stack([1.0 + z, 1.0 + z, 1.0 + z, 1.0 + z]),
-        jnp.stack([z, l, z, -l]),
-        jnp.stack([-l, z, l, z]),
-        jnp.stack([1.0 + z, -1.0 + z, 1.0 + z, -1.0 + z]),
-    ])
+    return jnp.stack(
+        [
+            jnp.stack([1.0 + z, 1.0 + z, 1.0 + z, 1.0 + z]),
+            jnp.stack([z, l, z, -l]),
+            jnp.stack([-l, z, l, z]),
+            jnp.stack([1.0 + z, -1.0 + z, 1.0 + z, -1.0 + z]),
+        ]
+    )
 
 
 def u_to_omega2(u: Array, l: Array) -> Array:
@@ -223,9 +269,13 @@ class State:
     @staticmethod
     def hover(p: QuadrotorParams, position: Array | None = None, R: Array | None = None) -> State:
         """At rest at ``position`` with attitude R (identity), rotors at hover speed."""
-        return State(p=jnp.zeros(3) if position is None else jnp.asarray(position, dtype=float),
-                     v=jnp.zeros(3), R=jnp.eye(3) if R is None else jnp.asarray(R, dtype=float),
-                     omega=jnp.zeros(3), Omega=jnp.full(4, hover_speed(p)))
+        return State(
+            p=jnp.zeros(3) if position is None else jnp.asarray(position, dtype=float),
+            v=jnp.zeros(3),
+            R=jnp.eye(3) if R is None else jnp.asarray(R, dtype=float),
+            omega=jnp.zeros(3),
+            Omega=jnp.full(4, hover_speed(p)),
+        )
 
 
 def inv3(M: Array) -> Array:
@@ -237,8 +287,9 @@ def inv3(M: Array) -> Array:
     return jnp.stack([c0, c1, c2], axis=1) / det
 
 
-def rigid_body_derivative(x: State, F: Array, tau: Array, f_ext: Array, tau_ext: Array,
-                          p: QuadrotorParams) -> tuple[Array, Array, Array, Array]:
+def rigid_body_derivative(
+    x: State, F: Array, tau: Array, f_ext: Array, tau_ext: Array, p: QuadrotorParams
+) -> tuple[Array, Array, Array, Array]:
     """(ṗ, v̇, Ṙ, ω̇) of eqs (6)–(9) with thrust F along b3, body torque τ, inertial force d_v and body torque d_ω.
 
     ṗ = v (6);  m v̇ = −m g e3 + F R e3 + d_v (7);  Ṙ = R ω^ (8, dot restored: E3);  J ω̇ + ω × Jω = τ + d_ω (9).

@@ -62,35 +62,66 @@ class ExitStatus(IntEnum):
             ExitStatus.RUNNING: "running",
             ExitStatus.COMPLETED: "completed",
             ExitStatus.DIVERGED: f"diverged (|p| > {MAX_DISTANCE:g} m, |v| > {MAX_SPEED:g} m/s or "
-                                 f"|ω| > {MAX_RATE:g} rad/s)",
+            f"|ω| > {MAX_RATE:g} rad/s)",
             ExitStatus.NAN: "NaN or inf in the state",
             ExitStatus.LEFT_SO3: f"attitude left SO(3) (|RᵀR − I| > {SO3_TOLERANCE:g})",
             ExitStatus.CRASHED: f"crashed (ground contact faster than {CRASH_SPEED:g} m/s or tilted more than "
-                                f"{math.degrees(CRASH_TILT):g}°)",
+            f"{math.degrees(CRASH_TILT):g}°)",
         }[self]
 
 
 @pytree_dataclass
 class Sensors:
     """Measurement model: white noise on position [m], velocity [m/s], attitude (R ⊕ exp(N(0, σ_R²)), [rad]) and
-    gyro [rad/s], plus a constant gyro bias [rad/s]. All zero: the controller sees the true state."""
+    gyro [rad/s], plus a constant gyro bias [rad/s]. All zero: the controller sees the true state.
+
+    ``noisy`` (static) says whether noise is drawn at all; :meth:`none` and :meth:`make` set it False when every σ
+    is zero, which saves the random-number generation in every control period (the costliest single operation of
+    a noiseless closed-loop step).
+    """
 
     sigma_p: Array
     sigma_v: Array
     sigma_R: Array
     sigma_gyro: Array
     gyro_bias: Array
+    noisy: bool = static(True)
 
     @staticmethod
     def none() -> Sensors:
-        z = jnp.asarray(0.0)
-        return Sensors(sigma_p=z, sigma_v=z, sigma_R=z, sigma_gyro=z, gyro_bias=jnp.zeros(3))
+        return Sensors.make()
+
+    @staticmethod
+    def make(
+        sigma_p: float = 0.0,
+        sigma_v: float = 0.0,
+        sigma_R: float = 0.0,
+        sigma_gyro: float = 0.0,
+        gyro_bias: Any = (0.0, 0.0, 0.0),
+    ) -> Sensors:
+        """Sensors with the given noise levels; ``noisy`` is set from whether any σ is non-zero."""
+        f = lambda x: jnp.asarray(x, dtype=float)  # noqa: E731
+        noisy = any(float(v) != 0.0 for v in (sigma_p, sigma_v, sigma_R, sigma_gyro))
+        return Sensors(
+            sigma_p=f(sigma_p),
+            sigma_v=f(sigma_v),
+            sigma_R=f(sigma_R),
+            sigma_gyro=f(sigma_gyro),
+            gyro_bias=f(gyro_bias),
+            noisy=noisy,
+        )
 
     def measure(self, x: State, key: Array) -> State:
+        if not self.noisy:
+            return State(p=x.p, v=x.v, R=x.R, omega=x.omega + self.gyro_bias, Omega=x.Omega)
         n = jax.random.normal(key, (4, 3), dtype=x.p.dtype)
-        return State(p=x.p + self.sigma_p * n[0], v=x.v + self.sigma_v * n[1],
-                     R=x.R @ so3.exp(self.sigma_R * n[2]),
-                     omega=x.omega + self.gyro_bias + self.sigma_gyro * n[3], Omega=x.Omega)
+        return State(
+            p=x.p + self.sigma_p * n[0],
+            v=x.v + self.sigma_v * n[1],
+            R=x.R @ so3.exp(self.sigma_R * n[2]),
+            omega=x.omega + self.gyro_bias + self.sigma_gyro * n[3],
+            Omega=x.Omega,
+        )
 
 
 @pytree_dataclass
@@ -160,10 +191,16 @@ def check_state(x: State, crashed: Array) -> Array:
     leaves = jax.tree_util.tree_leaves(x)
     finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(leaf)) for leaf in leaves]))
     off = so3.orthogonality_error(x.R) > SO3_TOLERANCE
-    big = ((jnp.linalg.norm(x.p) > MAX_DISTANCE) | (jnp.linalg.norm(x.v) > MAX_SPEED)
-           | (jnp.linalg.norm(x.omega) > MAX_RATE))
-    return jnp.select([~finite, off, big, crashed], [ExitStatus.NAN, ExitStatus.LEFT_SO3, ExitStatus.DIVERGED,
-                                                      ExitStatus.CRASHED], ExitStatus.RUNNING).astype(jnp.int32)
+    big = (
+        (jnp.linalg.norm(x.p) > MAX_DISTANCE)
+        | (jnp.linalg.norm(x.v) > MAX_SPEED)
+        | (jnp.linalg.norm(x.omega) > MAX_RATE)
+    )
+    return jnp.select(
+        [~finite, off, big, crashed],
+        [ExitStatus.NAN, ExitStatus.LEFT_SO3, ExitStatus.DIVERGED, ExitStatus.CRASHED],
+        ExitStatus.RUNNING,
+    ).astype(jnp.int32)
 
 
 @pytree_dataclass
@@ -200,8 +237,11 @@ class Timing:
         ratio = control_dt / dt
         n_sub = round(ratio)
         if n_sub < 1 or abs(ratio - n_sub) > 1e-9 * ratio:
-            raise ConfigError("sim.dt", dt, f"must divide sim.control_dt = {control_dt} s into a whole number "
-                                            "of physics steps")
+            raise ConfigError(
+                "sim.dt",
+                dt,
+                f"must divide sim.control_dt = {control_dt} s into a whole number of physics steps",
+            )
         if not (duration > 0 and math.isfinite(duration)):
             raise ConfigError("duration", duration, "must be > 0 s")
         return Timing(dt=dt, n_sub=n_sub, n_steps=max(1, round(duration / control_dt)))
@@ -210,14 +250,21 @@ class Timing:
 def init_carry(controller: Controller, trajectory: Any, x0: State, key: Array) -> Carry:
     """Initial loop state at t = 0."""
     cstate = controller.init(x0, trajectory(jnp.asarray(0.0)))
-    carry = Carry(k=jnp.asarray(0, dtype=jnp.int32), x=x0, cstate=cstate,
-                  status=jnp.asarray(ExitStatus.RUNNING, dtype=jnp.int32), t_event=jnp.asarray(jnp.nan), key=key)
+    carry = Carry(
+        k=jnp.asarray(0, dtype=jnp.int32),
+        x=x0,
+        cstate=cstate,
+        status=jnp.asarray(ExitStatus.RUNNING, dtype=jnp.int32),
+        t_event=jnp.asarray(jnp.nan),
+        key=key,
+    )
     # strong dtypes, so that a carry coming back from `advance` has the same type and nothing is recompiled
     return jax.tree_util.tree_map(lambda a: jnp.asarray(a, dtype=jnp.asarray(a).dtype), carry)
 
 
-def control_period(carry: Carry, controller: Controller, plant: Plant, trajectory: Any, timing: Timing,
-                   n_total: Array) -> tuple[Carry, dict[str, Any]]:
+def control_period(
+    carry: Carry, controller: Controller, plant: Plant, trajectory: Any, timing: Timing, n_total: Array
+) -> tuple[Carry, dict[str, Any]]:
     """One control period: measure, control, integrate ``n_sub`` physics steps, check. Returns the record."""
     dt_c = timing.control_dt
     t = carry.k * dt_c
@@ -238,13 +285,26 @@ def control_period(carry: Carry, controller: Controller, plant: Plant, trajector
     status = jnp.where(running & (status_new != ExitStatus.RUNNING), status_new, carry.status)
     t_event = jnp.where(running & (status_new != ExitStatus.RUNNING), t + dt_c, carry.t_event)
     record = {"t": t, "x": carry.x, "ref": ref, "cmd": cmd, "status": status}
-    new = Carry(k=carry.k + 1, x=keep(x_new, carry.x), cstate=keep(cstate, carry.cstate), status=status,
-                t_event=t_event, key=carry.key)
+    new = Carry(
+        k=carry.k + 1,
+        x=keep(x_new, carry.x),
+        cstate=keep(cstate, carry.cstate),
+        status=status,
+        t_event=t_event,
+        key=carry.key,
+    )
     return new, record
 
 
-def advance(carry: Carry, controller: Controller, plant: Plant, trajectory: Any, timing: Timing, n: int,
-            record: bool = True) -> tuple[Carry, dict[str, Any] | None]:
+def advance(
+    carry: Carry,
+    controller: Controller,
+    plant: Plant,
+    trajectory: Any,
+    timing: Timing,
+    n: int,
+    record: bool = True,
+) -> tuple[Carry, dict[str, Any] | None]:
     """Run ``n`` control periods with ``lax.scan`` (pure; jit/vmap/grad friendly)."""
     n_total = jnp.asarray(timing.n_steps)
 
@@ -255,19 +315,41 @@ def advance(carry: Carry, controller: Controller, plant: Plant, trajectory: Any,
     return jax.lax.scan(step, carry, None, length=n)
 
 
-def rollout(controller: Controller, plant: Plant, trajectory: Any, x0: State, key: Array, timing: Timing,
-            record: bool = True) -> tuple[Carry, dict[str, Any] | None]:
+def rollout(
+    controller: Controller,
+    plant: Plant,
+    trajectory: Any,
+    x0: State,
+    key: Array,
+    timing: Timing,
+    record: bool = True,
+) -> tuple[Carry, dict[str, Any] | None]:
     """The whole run as one pure function: ``(final carry, records)``. Batch it with ``jax.vmap``."""
-    return advance(init_carry(controller, trajectory, x0, key), controller, plant, trajectory, timing,
-                   timing.n_steps, record)
+    return advance(
+        init_carry(controller, trajectory, x0, key),
+        controller,
+        plant,
+        trajectory,
+        timing,
+        timing.n_steps,
+        record,
+    )
 
 
 _advance_jit = jax.jit(advance, static_argnames=("timing", "n", "record"))
 _init_jit = jax.jit(init_carry)
 
 
-def run(controller: Controller, plant: Plant, trajectory: Any, x0: State, timing: Timing, seed: int = 0,
-        progress: Callable[[int, int], None] | None = None, chunk_seconds: float = 1.0) -> tuple[Carry, dict]:
+def run(
+    controller: Controller,
+    plant: Plant,
+    trajectory: Any,
+    x0: State,
+    timing: Timing,
+    seed: int = 0,
+    progress: Callable[[int, int], None] | None = None,
+    chunk_seconds: float = 1.0,
+) -> tuple[Carry, dict]:
     """Run a simulation from Python in chunks of ``chunk_seconds`` (for progress and early exit).
 
     Returns the final carry and the records as NumPy arrays (pytrees of arrays with a leading time axis),
@@ -293,7 +375,6 @@ def run(controller: Controller, plant: Plant, trajectory: Any, x0: State, timing
         n_keep = int(bad[0]) + 1
     recs = jax.tree_util.tree_map(lambda a: a[:n_keep], recs)
     return carry, recs
-
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -324,23 +405,41 @@ class RunningMetrics:
         m = mask.astype(e_p.dtype)
         e4 = jnp.concatenate([jnp.abs(e_p), jnp.linalg.norm(e_p)[None]])
         return RunningMetrics(
-            count=self.count + m, sq_p=self.sq_p + m[:, None] * e4**2, abs_p=self.abs_p + m[:, None] * e4,
+            count=self.count + m,
+            sq_p=self.sq_p + m[:, None] * e4**2,
+            abs_p=self.abs_p + m[:, None] * e4,
             max_p=jnp.where(mask[:, None], jnp.maximum(self.max_p, e4[None, :]), self.max_p),
-            sq_att=self.sq_att + m * e_att**2, abs_att=self.abs_att + m * e_att,
+            sq_att=self.sq_att + m * e_att**2,
+            abs_att=self.abs_att + m * e_att,
             max_att=jnp.where(mask, jnp.maximum(self.max_att, e_att), self.max_att),
-            sat=self.sat + m * saturated.astype(e_p.dtype))
+            sat=self.sat + m * saturated.astype(e_p.dtype),
+        )
 
     def summary(self, dt: float) -> dict[str, Array]:
         """RMS, IAE (∫|e| dt) and max per phase: position [m, m s] and attitude [deg, deg s]."""
         n = jnp.maximum(self.count, 1.0)
         deg = 180.0 / jnp.pi
-        return {"rms_p": jnp.sqrt(self.sq_p / n[:, None]), "iae_p": self.abs_p * dt, "max_p": self.max_p,
-                "rms_att_deg": jnp.sqrt(self.sq_att / n) * deg, "iae_att_deg": self.abs_att * dt * deg,
-                "max_att_deg": self.max_att * deg, "sat_fraction": self.sat / n, "duration": self.count * dt}
+        return {
+            "rms_p": jnp.sqrt(self.sq_p / n[:, None]),
+            "iae_p": self.abs_p * dt,
+            "max_p": self.max_p,
+            "rms_att_deg": jnp.sqrt(self.sq_att / n) * deg,
+            "iae_att_deg": self.abs_att * dt * deg,
+            "max_att_deg": self.max_att * deg,
+            "sat_fraction": self.sat / n,
+            "duration": self.count * dt,
+        }
 
 
-def rollout_metrics(controller: Controller, plant: Plant, trajectory: Any, x0: State, key: Array, timing: Timing,
-                    phases: tuple[tuple[float, float], ...]) -> tuple[Carry, dict[str, Array]]:
+def rollout_metrics(
+    controller: Controller,
+    plant: Plant,
+    trajectory: Any,
+    x0: State,
+    key: Array,
+    timing: Timing,
+    phases: tuple[tuple[float, float], ...],
+) -> tuple[Carry, dict[str, Array]]:
     """Like :func:`rollout` but keeps only running per-phase metrics (``phases`` = ((t0, t1), ...), static).
 
     Returns the final carry and :meth:`RunningMetrics.summary`; memory does not grow with the run length, so it is

@@ -10,6 +10,7 @@ R³ → so(3) (the paper's eq (10) writes "SO(3)"), and ``vee`` is its inverse, 
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 from jax import Array
 
@@ -93,8 +94,8 @@ def log(R: Array) -> Array:
     # near-π branch: axis from the symmetric part
     Bm = 0.5 * (R + jnp.swapaxes(R, -1, -2)) - c[..., None, None] * _I3
     diag = jnp.diagonal(Bm, axis1=-2, axis2=-1)
-    k = jnp.argmax(diag, axis=-1)
-    col = jnp.take_along_axis(Bm, k[..., None, None], axis=-1)[..., 0]
+    onehot = jax.nn.one_hot(jnp.argmax(diag, axis=-1), 3, dtype=R.dtype)  # select, not gather: fast under vmap
+    col = jnp.sum(Bm * onehot[..., None, :], axis=-1)
     cn = jnp.sqrt(jnp.maximum(jnp.sum(col * col, axis=-1), 1e-300))
     n = col / cn[..., None]
     sign = jnp.where(jnp.sum(n * s, axis=-1) < 0.0, -1.0, 1.0)
@@ -192,13 +193,42 @@ def quat_from_matrix(R: Array) -> Array:
     tr = jnp.trace(R, axis1=-2, axis2=-1)
     cands = jnp.stack(
         [
-            jnp.stack([1 + tr, R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1),
-            jnp.stack([R[..., 2, 1] - R[..., 1, 2], 1 + 2 * R[..., 0, 0] - tr, R[..., 0, 1] + R[..., 1, 0],
-                       R[..., 0, 2] + R[..., 2, 0]], -1),
-            jnp.stack([R[..., 0, 2] - R[..., 2, 0], R[..., 0, 1] + R[..., 1, 0], 1 + 2 * R[..., 1, 1] - tr,
-                       R[..., 1, 2] + R[..., 2, 1]], -1),
-            jnp.stack([R[..., 1, 0] - R[..., 0, 1], R[..., 0, 2] + R[..., 2, 0], R[..., 1, 2] + R[..., 2, 1],
-                       1 + 2 * R[..., 2, 2] - tr], -1),
+            jnp.stack(
+                [
+                    1 + tr,
+                    R[..., 2, 1] - R[..., 1, 2],
+                    R[..., 0, 2] - R[..., 2, 0],
+                    R[..., 1, 0] - R[..., 0, 1],
+                ],
+                -1,
+            ),
+            jnp.stack(
+                [
+                    R[..., 2, 1] - R[..., 1, 2],
+                    1 + 2 * R[..., 0, 0] - tr,
+                    R[..., 0, 1] + R[..., 1, 0],
+                    R[..., 0, 2] + R[..., 2, 0],
+                ],
+                -1,
+            ),
+            jnp.stack(
+                [
+                    R[..., 0, 2] - R[..., 2, 0],
+                    R[..., 0, 1] + R[..., 1, 0],
+                    1 + 2 * R[..., 1, 1] - tr,
+                    R[..., 1, 2] + R[..., 2, 1],
+                ],
+                -1,
+            ),
+            jnp.stack(
+                [
+                    R[..., 1, 0] - R[..., 0, 1],
+                    R[..., 0, 2] + R[..., 2, 0],
+                    R[..., 1, 2] + R[..., 2, 1],
+                    1 + 2 * R[..., 2, 2] - tr,
+                ],
+                -1,
+            ),
         ],
         -2,
     )

@@ -45,8 +45,17 @@ class Gimbal:
     @staticmethod
     def paper() -> Gimbal:
         f = lambda x: jnp.asarray(x, dtype=float)  # noqa: E731
-        return Gimbal(r_g=f([0.0, 0.0, -0.02]), mass=f(1.0), g=f(9.81), c_visc=f(0.002), c_coul=f(0.005),
-                      omega_s=f(0.01), limit=f(np.radians(35.0)), k_stop=f(20.0), c_stop=f(0.5))
+        return Gimbal(
+            r_g=f([0.0, 0.0, -0.02]),
+            mass=f(1.0),
+            g=f(9.81),
+            c_visc=f(0.002),
+            c_coul=f(0.005),
+            omega_s=f(0.01),
+            limit=f(np.radians(35.0)),
+            k_stop=f(20.0),
+            c_stop=f(0.5),
+        )
 
     def torque(self, x: State) -> Array:
         """Body torque [N m] of the pendulum, the joint friction and the roll/pitch stops."""

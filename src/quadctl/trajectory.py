@@ -35,8 +35,14 @@ class Reference:
 
     @staticmethod
     def hold(p: Array, psi: float = 0.0) -> Reference:
-        return Reference(p=jnp.asarray(p, dtype=float), v=jnp.zeros(3), a=jnp.zeros(3), psi=jnp.asarray(psi),
-                         R=so3.rot_z(jnp.asarray(psi, dtype=float)), omega=jnp.zeros(3))
+        return Reference(
+            p=jnp.asarray(p, dtype=float),
+            v=jnp.zeros(3),
+            a=jnp.zeros(3),
+            psi=jnp.asarray(psi),
+            R=so3.rot_z(jnp.asarray(psi, dtype=float)),
+            omega=jnp.zeros(3),
+        )
 
 
 def _P(x: Array) -> Array:
@@ -78,9 +84,22 @@ class Mission:
     @staticmethod
     def paper() -> Mission:
         f = lambda x: jnp.asarray(x, dtype=float)  # noqa: E731
-        return Mission(altitude=f(5.0), t_takeoff=f(1.0), v_takeoff=f(1.0), t_path=f(16.0), t_path_end=f(46.0),
-                       loops=f(2.0), A_x=f(3.0), A_y=f(1.5), t_landing=f(50.0), v_landing=f(0.5), blend=f(0.5),
-                       path_blend=f(3.0), psi=f(0.0), duration=62.0)
+        return Mission(
+            altitude=f(5.0),
+            t_takeoff=f(1.0),
+            v_takeoff=f(1.0),
+            t_path=f(16.0),
+            t_path_end=f(46.0),
+            loops=f(2.0),
+            A_x=f(3.0),
+            A_y=f(1.5),
+            t_landing=f(50.0),
+            v_landing=f(0.5),
+            blend=f(0.5),
+            path_blend=f(3.0),
+            psi=f(0.0),
+            duration=62.0,
+        )
 
     def t_takeoff_end(self) -> Array:
         return self.t_takeoff + self.altitude / self.v_takeoff + self.blend
@@ -91,15 +110,21 @@ class Mission:
     def phases(self) -> list[tuple[str, float, float]]:
         """(name, start, end) of each phase, for per-phase metrics."""
         f = float
-        return [("ground", 0.0, f(self.t_takeoff)), ("takeoff", f(self.t_takeoff), f(self.t_takeoff_end())),
-                ("hover", f(self.t_takeoff_end()), f(self.t_path)), ("path", f(self.t_path), f(self.t_path_end)),
-                ("hover2", f(self.t_path_end), f(self.t_landing)),
-                ("landing", f(self.t_landing), f(self.t_landing_end())),
-                ("post", f(self.t_landing_end()), f(self.duration))]
+        return [
+            ("ground", 0.0, f(self.t_takeoff)),
+            ("takeoff", f(self.t_takeoff), f(self.t_takeoff_end())),
+            ("hover", f(self.t_takeoff_end()), f(self.t_path)),
+            ("path", f(self.t_path), f(self.t_path_end)),
+            ("hover2", f(self.t_path_end), f(self.t_landing)),
+            ("landing", f(self.t_landing), f(self.t_landing_end())),
+            ("post", f(self.t_landing_end()), f(self.duration)),
+        ]
 
     def position(self, t: Array) -> Array:
-        z = self.altitude * (blended_ramp(t, self.t_takeoff, self.t_takeoff_end(), self.blend)
-                             - blended_ramp(t, self.t_landing, self.t_landing_end(), self.blend))
+        z = self.altitude * (
+            blended_ramp(t, self.t_takeoff, self.t_takeoff_end(), self.blend)
+            - blended_ramp(t, self.t_landing, self.t_landing_end(), self.blend)
+        )
         sigma = 2.0 * jnp.pi * self.loops * blended_ramp(t, self.t_path, self.t_path_end, self.path_blend)
         return jnp.stack([self.A_x * jnp.sin(sigma), self.A_y * jnp.sin(2.0 * sigma), z])
 
@@ -107,7 +132,7 @@ class Mission:
         return position_reference(self.position, t, self.psi)
 
 
-def position_reference(position, t: Array, psi: Array) -> Reference:  # noqa: ANN001
+def position_reference(position, t: Array, psi: Array) -> Reference:
     """Reference from a position function p_d(t): v_d and a_d by forward-mode differentiation."""
     t = jnp.asarray(t, dtype=float)
 
@@ -158,8 +183,13 @@ class AttitudePulses:
     def table4(A: float, duration: float = 24.5) -> AttitudePulses:
         """Roll ±A every 2 s from 0.5 s, yaw ±A every 4 s from 1.5 s, no pitch (spec §5.2)."""
         f = lambda x: jnp.asarray(x, dtype=float)  # noqa: E731
-        return AttitudePulses(amplitude=f([A, 0.0, A]), half_period=f([2.0, 1.0, 4.0]), start=f([0.5, 1e9, 1.5]),
-                              point=f([0.0, 0.0, 0.0]), duration=duration)
+        return AttitudePulses(
+            amplitude=f([A, 0.0, A]),
+            half_period=f([2.0, 1.0, 4.0]),
+            start=f([0.5, 1e9, 1.5]),
+            point=f([0.0, 0.0, 0.0]),
+            duration=duration,
+        )
 
     def phases(self) -> list[tuple[str, float, float]]:
         return [("all", 0.0, self.duration)]
@@ -169,5 +199,12 @@ class AttitudePulses:
 
     def __call__(self, t: Array) -> Reference:
         e = self.euler(t)
-        return Reference(p=self.point, v=jnp.zeros(3), a=jnp.zeros(3), psi=e[2],
-                         R=so3.from_euler_zyx(e[0], e[1], e[2]), omega=jnp.zeros(3), attitude_only=True)
+        return Reference(
+            p=self.point,
+            v=jnp.zeros(3),
+            a=jnp.zeros(3),
+            psi=e[2],
+            R=so3.from_euler_zyx(e[0], e[1], e[2]),
+            omega=jnp.zeros(3),
+            attitude_only=True,
+        )

@@ -19,7 +19,7 @@ pytestmark = pytest.mark.filterwarnings("ignore:.*triangle")
 ADAPTATION_MARGIN = 3.0
 
 
-def fly(scenario: str, ctrl_fn=None, duration: float | None = None):  # noqa: ANN001, ANN201
+def fly(scenario: str, ctrl_fn=None, duration: float | None = None):
     sc = load_scenario(scenario)
     if duration is not None:
         sc = sc.with_options(duration=duration)
@@ -30,7 +30,7 @@ def fly(scenario: str, ctrl_fn=None, duration: float | None = None):  # noqa: AN
     return sc, carry, rec
 
 
-def phase_rms(sc, rec, phase: str) -> float:  # noqa: ANN001
+def phase_rms(sc, rec, phase: str) -> float:
     _, t0, t1 = next(p for p in sc.phases if p[0] == phase)
     t = rec["t"]
     m = (t >= t0) & (t < t1)
@@ -43,7 +43,7 @@ def max_orthogonality(Rs: np.ndarray) -> float:
 
 
 @pytest.fixture(scope="module")
-def uncertain_runs():  # noqa: ANN201
+def uncertain_runs():
     adaptive = fly("paper-mission")
     frozen = fly("paper-mission", lambda c: c.without_adaptation())
     return adaptive, frozen
@@ -63,7 +63,7 @@ def test_exact_plant_tracks_the_mission() -> None:
     assert max_orthogonality(rec["cmd"].internals["R_d"]) < 1e-9
 
 
-def test_adaptation_beats_no_adaptation_on_uncertain_mission(uncertain_runs) -> None:  # noqa: ANN001
+def test_adaptation_beats_no_adaptation_on_uncertain_mission(uncertain_runs) -> None:
     (sc, carry, rec), (_, carry0, rec0) = uncertain_runs
     assert int(carry.status) == sim.ExitStatus.RUNNING
     assert int(carry0.status) == sim.ExitStatus.RUNNING
@@ -76,7 +76,7 @@ def test_adaptation_beats_no_adaptation_on_uncertain_mission(uncertain_runs) -> 
     assert max_orthogonality(rec["cmd"].internals["R_d"]) < 1e-9
 
 
-def test_adaptive_parameters_stay_in_bounds_and_move_toward_truth(uncertain_runs) -> None:  # noqa: ANN001
+def test_adaptive_parameters_stay_in_bounds_and_move_toward_truth(uncertain_runs) -> None:
     (sc, _, rec), _ = uncertain_runs
     g = ADSCGains.default()
     ctrl = ADSC(gains=g, nominal=sc.nominal)
@@ -103,8 +103,7 @@ def test_adaptive_parameters_stay_in_bounds_and_move_toward_truth(uncertain_runs
 def test_rbf_weights_stay_bounded_with_sensor_noise() -> None:
     """300 s of hover with IMU-grade noise: σ-modification + projection keep ‖Ŵ‖ bounded and not drifting."""
     sc = load_scenario("hover").with_options(duration=300.0)
-    noisy = sim.Sensors(sigma_p=jnp.asarray(0.01), sigma_v=jnp.asarray(0.02), sigma_R=jnp.asarray(np.radians(0.3)),
-                        sigma_gyro=jnp.asarray(0.02), gyro_bias=jnp.zeros(3))
+    noisy = sim.Sensors.make(sigma_p=0.01, sigma_v=0.02, sigma_R=np.radians(0.3), sigma_gyro=0.02)
     plant = replace(sc.plant, sensors=noisy)
     g = ADSCGains.default()
     ctrl = ADSC(gains=g, nominal=sc.nominal)
@@ -114,8 +113,12 @@ def test_rbf_weights_stay_bounded_with_sensor_noise() -> None:
     norms = []
     for _ in range(10):
         carry = step(carry)
-        norms.append((float(jnp.max(jnp.linalg.norm(carry.cstate.W_v, axis=0))),
-                      float(jnp.max(jnp.linalg.norm(carry.cstate.W_omega, axis=0)))))
+        norms.append(
+            (
+                float(jnp.max(jnp.linalg.norm(carry.cstate.W_v, axis=1))),
+                float(jnp.max(jnp.linalg.norm(carry.cstate.W_omega, axis=1))),
+            )
+        )
     norms_a = np.asarray(norms)
     assert int(carry.status) == sim.ExitStatus.RUNNING
     assert np.all(norms_a[:, 0] <= float(g.W_max_v) + 1e-12)

@@ -47,11 +47,11 @@ def test_error_surface_decays_exponentially_when_omega_equals_omega_c(angle_deg:
 def test_rbf_is_a_bounded_gaussian() -> None:
     c = jnp.arange(-3.0, 4.0)
     h = rbf(jnp.array([0.0, 10.0, -2.0]), c, jnp.asarray(1.0))
-    assert h.shape == (7, 3)
-    assert float(h[3, 0]) == pytest.approx(1.0)  # at the centre
-    assert float(jnp.max(h[:, 1])) < 1e-10  # far from every centre: ~0, not exp(+x²)
-    assert float(h[1, 2]) == pytest.approx(1.0)
-    assert float(jnp.sum(h[:, 0] ** 2)) == pytest.approx(np.sqrt(np.pi), rel=1e-3)
+    assert h.shape == (3, 7)  # row i: the 7 basis values of axis i
+    assert float(h[0, 3]) == pytest.approx(1.0)  # at the centre
+    assert float(jnp.max(h[1])) < 1e-10  # far from every centre: ~0, not exp(+x²)
+    assert float(h[2, 1]) == pytest.approx(1.0)
+    assert float(jnp.sum(h[0] ** 2)) == pytest.approx(np.sqrt(np.pi), rel=1e-3)
 
 
 # ------------------------------------------------------------------------------------------- region of attraction
@@ -78,8 +78,13 @@ def settle_from(ctrl: ADSC, R0: jnp.ndarray, w0: jnp.ndarray) -> tuple[np.ndarra
     """Attitude-only plant commanded to identity: final error angle [deg], status, max orthogonality of R_d."""
     nom = ctrl.nominal
     plant = sim.Plant.ideal(nom, attitude_only=True)
-    traj = trajectory.AttitudePulses(amplitude=jnp.zeros(3), half_period=jnp.ones(3), start=jnp.full(3, 1e9),
-                                     point=jnp.zeros(3), duration=ROA_DURATION)
+    traj = trajectory.AttitudePulses(
+        amplitude=jnp.zeros(3),
+        half_period=jnp.ones(3),
+        start=jnp.full(3, 1e9),
+        point=jnp.zeros(3),
+        duration=ROA_DURATION,
+    )
     timing = sim.Timing.make(ROA_DURATION, control_dt=2e-3, dt=1e-3)
 
     def one(R: jnp.ndarray, w: jnp.ndarray) -> tuple[jnp.ndarray, jnp.ndarray, jnp.ndarray]:
@@ -92,7 +97,7 @@ def settle_from(ctrl: ADSC, R0: jnp.ndarray, w0: jnp.ndarray) -> tuple[np.ndarra
     return np.degrees(np.asarray(e)), np.asarray(status), np.asarray(orth)
 
 
-def test_log_map_attitude_loop_converges_from_everywhere(roa_starts) -> None:  # noqa: ANN001
+def test_log_map_attitude_loop_converges_from_everywhere(roa_starts) -> None:
     R0, w0, angle0 = roa_starts
     assert angle0.max() == pytest.approx(180.0)
     ctrl = ADSC(gains=ADSCGains.default(), nominal=model.QuadrotorParams.paper())
@@ -102,7 +107,7 @@ def test_log_map_attitude_loop_converges_from_everywhere(roa_starts) -> None:  #
     assert orth.max() < 1e-9  # R_d stays a rotation in every step
 
 
-def test_printed_attitude_law_settles_upside_down_from_beyond_90_degrees(roa_starts) -> None:  # noqa: ANN001
+def test_printed_attitude_law_settles_upside_down_from_beyond_90_degrees(roa_starts) -> None:
     """Why the default differs from eqs (40)–(42): their region of attraction is θ < 90°."""
     R0, w0, angle0 = roa_starts
     ctrl = ADSC(gains=ADSCGains.default(), nominal=model.QuadrotorParams.paper(), attitude_error="printed")

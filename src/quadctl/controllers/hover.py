@@ -29,8 +29,12 @@ class HoverGains:
 
     @staticmethod
     def default() -> HoverGains:
-        return HoverGains(k_x=jnp.array([3.0, 3.0, 6.0]), k_v=jnp.array([3.5, 3.5, 5.0]),
-                          k_R=jnp.array([240.0, 240.0, 60.0]), k_w=jnp.array([30.0, 30.0, 15.0]))
+        return HoverGains(
+            k_x=jnp.array([3.0, 3.0, 6.0]),
+            k_v=jnp.array([3.5, 3.5, 5.0]),
+            k_R=jnp.array([240.0, 240.0, 60.0]),
+            k_w=jnp.array([30.0, 30.0, 15.0]),
+        )
 
 
 @pytree_dataclass

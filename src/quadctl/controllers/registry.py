@@ -51,9 +51,7 @@ def apply_gain_overrides(gains: Any, overrides: dict[str, Any], controller: str)
         new = np.asarray(value, dtype=float)
         if new.shape != old.shape:
             if new.shape != ():
-                raise ConfigError(
-                    f"{controller}.gains.{key}", value, f"must have shape {old.shape} (or be a scalar)"
-                )
+                raise ConfigError(f"{controller}.gains.{key}", value, f"must have shape {old.shape} (or be a scalar)")
             new = np.full(old.shape, float(new))
         if not np.all(np.isfinite(new)):
             raise ConfigError(f"{controller}.gains.{key}", value, "must be finite")
@@ -98,9 +96,7 @@ class LazyFactory:
             raise ConfigError(
                 f"{self.cls} option",
                 unknown[0],
-                f"unknown option; allowed: {', '.join(allowed)}"
-                if allowed
-                else "this controller takes no options",
+                f"unknown option; allowed: {', '.join(allowed)}" if allowed else "this controller takes no options",
             )
         return cls(gains=gains, nominal=nominal, **opts)
 
@@ -108,11 +104,27 @@ class LazyFactory:
 #: Controllers by name. Add one with a single :class:`LazyFactory` line.
 CONTROLLERS: dict[str, Factory] = {
     "adsc": LazyFactory("quadctl.controllers.adsc", "ADSC", "ADSCGains.default"),
-    "adsc-noadapt": LazyFactory("quadctl.controllers.adsc", "ADSC", "ADSCGains.default", adapt_theta=False,
-                                rbf_position=False, rbf_attitude=False),
-    "adsc-printed": LazyFactory("quadctl.controllers.adsc", "ADSC", "ADSCGains.default", attitude_error="printed",
-                                command_filter="linear"),
+    "adsc-noadapt": LazyFactory(
+        "quadctl.controllers.adsc",
+        "ADSC",
+        "ADSCGains.default",
+        adapt_theta=False,
+        rbf_position=False,
+        rbf_attitude=False,
+    ),
+    "adsc-printed": LazyFactory(
+        "quadctl.controllers.adsc",
+        "ADSC",
+        "ADSCGains.default",
+        attitude_error="printed",
+        command_filter="linear",
+    ),
     "hover": LazyFactory("quadctl.controllers.hover", "HoverPD", "HoverGains.default"),
+    "lee": LazyFactory("quadctl.controllers.lee", "Lee", "LeeGains.default"),
+    "lee-published": LazyFactory("quadctl.controllers.lee", "Lee", "LeeGains.published"),
+    "pid": LazyFactory("quadctl.controllers.pid", "PID", "PIDGains.default"),
+    "pid-euler": LazyFactory("quadctl.controllers.pid", "PID", "PIDGains.default", attitude="euler"),
+    "pid-euler-paper": LazyFactory("quadctl.controllers.pid", "PID", "PIDGains.paper_style", attitude="euler"),
 }
 
 
@@ -137,12 +149,8 @@ def make_controller(
     option, or a registered controller whose module cannot be imported.
     """
     if name not in CONTROLLERS:
-        raise ConfigError(
-            "controller", name, f"unknown controller; available: {', '.join(sorted(CONTROLLERS))}"
-        )
+        raise ConfigError("controller", name, f"unknown controller; available: {', '.join(sorted(CONTROLLERS))}")
     try:
         return CONTROLLERS[name](nominal, {"gains": dict(overrides or {}), **options})
     except ImportError as exc:
-        raise ConfigError(
-            "controller", name, f"is registered but its module cannot be imported ({exc})"
-        ) from exc
+        raise ConfigError("controller", name, f"is registered but its module cannot be imported ({exc})") from exc

@@ -136,11 +136,7 @@ class Scenario:
 
 
 def _shipped() -> dict[str, Any]:
-    return {
-        p.name.removesuffix(".toml"): p
-        for p in resources.files(__name__).iterdir()
-        if p.name.endswith(".toml")
-    }
+    return {p.name.removesuffix(".toml"): p for p in resources.files(__name__).iterdir() if p.name.endswith(".toml")}
 
 
 def list_scenarios() -> list[str]:
@@ -182,8 +178,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     raise ConfigError(
         "scenario",
         text,
-        f"unknown scenario; shipped scenarios: {', '.join(sorted(shipped))} "
-        "(or give the path of a .toml file)",
+        f"unknown scenario; shipped scenarios: {', '.join(sorted(shipped))} (or give the path of a .toml file)",
     )
 
 
@@ -361,18 +356,26 @@ def _gimbal(gb: GimbalSection | None) -> Gimbal | None:
     if gb is None or not gb.enabled:
         return None
     f = lambda x: jnp.asarray(x, dtype=float)  # noqa: E731
-    return Gimbal(r_g=f([0.0, 0.0, -gb.com_below_pivot]), mass=f(gb.mass), g=f(model.G), c_visc=f(gb.viscous),
-                  c_coul=f(gb.coulomb), omega_s=f(gb.coulomb_smoothing), limit=f(np.radians(gb.limit_deg)),
-                  k_stop=f(gb.stop_stiffness), c_stop=f(gb.stop_damping))
+    return Gimbal(
+        r_g=f([0.0, 0.0, -gb.com_below_pivot]),
+        mass=f(gb.mass),
+        g=f(model.G),
+        c_visc=f(gb.viscous),
+        c_coul=f(gb.coulomb),
+        omega_s=f(gb.coulomb_smoothing),
+        limit=f(np.radians(gb.limit_deg)),
+        k_stop=f(gb.stop_stiffness),
+        c_stop=f(gb.stop_damping),
+    )
 
 
 def _sensors(s: SensorsSection) -> sim.Sensors:
-    return sim.Sensors(
-        sigma_p=_arr(s.sigma_p),
-        sigma_v=_arr(s.sigma_v),
-        sigma_R=_arr(math.radians(s.sigma_R_deg)),
-        sigma_gyro=_arr(s.sigma_gyro),
-        gyro_bias=_arr(s.gyro_bias),
+    return sim.Sensors.make(
+        sigma_p=s.sigma_p,
+        sigma_v=s.sigma_v,
+        sigma_R=math.radians(s.sigma_R_deg),
+        sigma_gyro=s.sigma_gyro,
+        gyro_bias=s.gyro_bias,
     )
 
 
@@ -404,6 +407,4 @@ def _initial_state(spec: ScenarioSpec, trajectory: Trajectory, hover_speed: Any)
         R0 = so3.from_euler_zyx(_arr(roll), _arr(pitch), _arr(yaw))
     else:
         R0 = jnp.eye(3)
-    return State(
-        p=_arr(p0), v=_arr(ini.velocity), R=R0, omega=_arr(ini.omega), Omega=jnp.full(4, hover_speed)
-    )
+    return State(p=_arr(p0), v=_arr(ini.velocity), R=R0, omega=_arr(ini.omega), Omega=jnp.full(4, hover_speed))

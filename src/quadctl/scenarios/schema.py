@@ -59,15 +59,11 @@ def _f(default: Any, unit: str = "", **constraints: Any) -> Any:
 class ScenarioError(ConfigError):
     """A scenario file is invalid. ``str()`` is ``"scenario NAME: FIELD = VALUE: ALLOWED"``."""
 
-    def __init__(
-        self, scenario: str, field: str, value: object, allowed: str, show_value: bool = True
-    ) -> None:
+    def __init__(self, scenario: str, field: str, value: object, allowed: str, show_value: bool = True) -> None:
         super().__init__(field, value, allowed)
         self.scenario = scenario
         shown = f"{field} = {_short_repr(value)}" if show_value else field
-        self.args = (
-            f"scenario {scenario}: {shown}: {allowed}" if shown else f"scenario {scenario}: {allowed}",
-        )
+        self.args = (f"scenario {scenario}: {shown}: {allowed}" if shown else f"scenario {scenario}: {allowed}",)
 
 
 def _short_repr(value: object, limit: int = 80) -> str:
@@ -269,8 +265,7 @@ class MissionTrajectory(_Section):
             ),
             (
                 descent >= self.blend,
-                f"the descent (altitude / v_landing = {descent:g} s) must last at least "
-                f"blend = {self.blend:g} s",
+                f"the descent (altitude / v_landing = {descent:g} s) must last at least blend = {self.blend:g} s",
             ),
             (t_climbed <= self.t_path, f"take-off ends at {t_climbed:g} s, after t_path = {self.t_path:g} s"),
             (
@@ -379,7 +374,7 @@ class ScenarioSpec(_Section):
     @model_validator(mode="after")
     def _gimbal_needs_attitude(self) -> ScenarioSpec:
         if self.gimbal is not None and self.gimbal.enabled and self.kind != "attitude":
-            raise ValueError(f"[gimbal] needs kind = \"attitude\" (got kind = {self.kind!r})")
+            raise ValueError(f'[gimbal] needs kind = "attitude" (got kind = {self.kind!r})')
         return self
 
     @model_validator(mode="before")
@@ -411,9 +406,7 @@ def validate(data: dict[str, Any], scenario: str) -> ScenarioSpec:
         errors = exc.errors(include_url=False)
         err = _translate(errors[0], data, scenario)
         if len(errors) > 1:
-            err.args = (
-                f"{err.args[0]} (and {len(errors) - 1} more problem{'s' if len(errors) > 2 else ''})",
-            )
+            err.args = (f"{err.args[0]} (and {len(errors) - 1} more problem{'s' if len(errors) > 2 else ''})",)
         raise err from None
 
 
@@ -458,9 +451,7 @@ def _translate(error: Any, data: dict[str, Any], scenario: str) -> ScenarioError
         return ScenarioError(scenario, path, value, f"must be {ctx.get('expected')}")
     if kind in ("union_tag_invalid", "union_tag_not_found"):
         tags = ctx.get("expected_tags", "")
-        return ScenarioError(
-            scenario, f"{path}.kind" if path else "kind", ctx.get("tag"), f"must be one of {tags}"
-        )
+        return ScenarioError(scenario, f"{path}.kind" if path else "kind", ctx.get("tag"), f"must be one of {tags}")
     if kind == "string_pattern_mismatch":
         return ScenarioError(
             scenario,
@@ -471,9 +462,7 @@ def _translate(error: Any, data: dict[str, Any], scenario: str) -> ScenarioError
     if kind in ("model_type", "model_attributes_type", "dict_type"):
         return ScenarioError(scenario, path, value, "must be a table (a [section] or {key = value, ...})")
     message = error["msg"].removeprefix("Value error, ")
-    return ScenarioError(
-        scenario, path, value, message, show_value=bool(path) and not isinstance(value, dict)
-    )
+    return ScenarioError(scenario, path, value, message, show_value=bool(path) and not isinstance(value, dict))
 
 
 def _walk(root: type[BaseModel], loc: tuple[Any, ...]) -> tuple[str, str, type[BaseModel] | None]:
