@@ -3,6 +3,11 @@
 Importing :mod:`quadctl` calls :func:`configure` once. Set ``QUADCTL_FLOAT32=1`` to keep JAX's float32 default
 (not validated for the paper's tolerances), and ``QUADCTL_CACHE_DIR`` to move the compilation cache
 (default ``~/.cache/quadctl/jax``; an empty value disables it).
+
+On a CPU, XLA sees one device by default and a batch runs on one core. Unless ``XLA_FLAGS`` already sets
+``--xla_force_host_platform_device_count``, quadctl asks for ``QUADCTL_HOST_DEVICES`` host devices (default: the
+number of cores) so :mod:`quadctl.batch` can shard a batch over all of them. This must happen before JAX starts
+its backend, i.e. import quadctl before running any JAX computation.
 """
 
 from __future__ import annotations
@@ -22,6 +27,10 @@ def configure() -> None:
     global _CONFIGURED
     if _CONFIGURED:
         return
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_force_host_platform_device_count" not in flags:
+        n = int(os.environ.get("QUADCTL_HOST_DEVICES", os.cpu_count() or 1))
+        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={max(1, n)}".strip()
     if os.environ.get("QUADCTL_FLOAT32", "") != "1":
         jax.config.update("jax_enable_x64", True)
     cache = os.environ.get("QUADCTL_CACHE_DIR", str(Path.home() / ".cache" / "quadctl" / "jax"))

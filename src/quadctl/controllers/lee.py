@@ -18,6 +18,7 @@ There is no integral action, so a mass or K_b mismatch leaves a steady-state pos
 
 from __future__ import annotations
 
+from dataclasses import fields
 from typing import ClassVar
 
 import jax.numpy as jnp
@@ -35,12 +36,11 @@ from quadctl.controllers.base import (
 from quadctl.model import QuadrotorParams, State
 from quadctl.trajectory import Reference
 
-__all__ = ["PUBLISHED_INERTIA", "PUBLISHED_MASS", "Lee", "LeeGains", "LeeState", "lee_attitude_errors",
-           "lee_moment"]
+__all__ = ["PUBLISHED_INERTIA", "PUBLISHED_MASS", "Lee", "LeeGains", "LeeState", "lee_attitude_errors", "lee_moment"]
 
-#: Mass [kg] of the vehicle the published gains were tuned for (Lee et al. 2010, §V).
+#: Mass [kg] of the vehicle the published gains were tuned for (Lee et al. 2010, numerical example).
 PUBLISHED_MASS = 4.34
-#: Inertia diagonal [kg m²] of that vehicle (Lee et al. 2010, §V).
+#: Inertia diagonal [kg m²] of that vehicle (Lee et al. 2010, numerical example).
 PUBLISHED_INERTIA = (0.0820, 0.0845, 0.1377)
 
 _E3 = jnp.array([0.0, 0.0, 1.0])
@@ -77,30 +77,50 @@ class LeeGains:
         Lambda_p, K_p = jnp.array([1.5, 1.5, 2.0]), jnp.array([2.0, 2.0, 3.0])
         K_R, K_w = jnp.array([8.0, 8.0, 4.0]), jnp.array([30.0, 30.0, 15.0])
         J0 = jnp.diag(nominal.J)
-        return LeeGains(k_x=K_p * Lambda_p, k_v=Lambda_p + K_p, k_R=J0 * K_w * K_R, k_Omega=J0 * K_w,
-                        tau_Omega_d=jnp.asarray(0.02))
+        return _strong(
+            LeeGains(k_x=K_p * Lambda_p, k_v=Lambda_p + K_p, k_R=J0 * K_w * K_R, k_Omega=J0 * K_w, tau_Omega_d=0.02)
+        )
 
     @staticmethod
-    def published(nominal: QuadrotorParams | None = None) -> LeeGains:
-        """The published gains of Lee et al. 2010 §V ("Lee_pub", the paper-style setting of spec §6).
+    def published() -> LeeGains:
+        """Lee et al. 2010 (numerical example) gains as printed ("Lee_pub", the paper-style setting, §6).
 
         The paper gives k_x = 16 m, k_v = 5.6 m, k_R = 8.81, k_Ω = 2.54 for m = 4.34 kg and
         J = diag(0.0820, 0.0845, 0.1377) kg m². "16 m" is 16 times the mass, so in the m0-factored form
         used here k_x = 16 1/s² and k_v = 5.6 1/s for any vehicle (the same position poles).
-
-        With ``nominal=None`` k_R = 8.81 N m/rad and k_Ω = 2.54 N m s/rad are used as printed, on all
-        axes (the spec's sensitivity case). On the Table-2 vehicle, J0 = diag(0.01, 0.01, 0.1), that is
-        a heavily over-damped roll loop (ζ ≈ 4.3, slow pole near −3.5 1/s). With ``nominal`` given, the
-        two are scaled per axis by J0,ii/J_pub,ii, which keeps the published *closed-loop* attitude
-        dynamics (k_R/J, k_Ω/J) on our vehicle.
+        k_R = 8.81 N m/rad and k_Ω = 2.54 N m s/rad are used as printed, on all axes (the spec's
+        sensitivity case). On the Table-2 vehicle, J0 = diag(0.01, 0.01, 0.1), that is a heavily
+        over-damped attitude loop (roll: ζ ≈ 4.3, slow pole near −3.5 1/s when Ω_d = 0).
         """
-        k_R = jnp.full(3, 8.81)
-        k_W = jnp.full(3, 2.54)
-        if nominal is not None:
-            scale = jnp.diag(nominal.J) / jnp.asarray(PUBLISHED_INERTIA)
-            k_R, k_W = k_R * scale, k_W * scale
-        return LeeGains(k_x=jnp.full(3, 16.0), k_v=jnp.full(3, 5.6), k_R=k_R, k_Omega=k_W,
-                        tau_Omega_d=jnp.asarray(0.02))
+        return _strong(
+            LeeGains(
+                k_x=jnp.full(3, 16.0),
+                k_v=jnp.full(3, 5.6),
+                k_R=jnp.full(3, 8.81),
+                k_Omega=jnp.full(3, 2.54),
+                tau_Omega_d=0.02,
+            )
+        )
+
+    @staticmethod
+    def published_inertia_scaled(nominal: QuadrotorParams) -> LeeGains:
+        """:meth:`published` with k_R, k_Ω scaled per axis by J0,ii/J_pub,ii.
+
+        This keeps the published *closed-loop* attitude dynamics (k_R/J, k_Ω/J) on the nominal vehicle:
+        on the Table-2 vehicle k_R = (1.07, 1.04, 6.40) N m/rad, k_Ω = (0.31, 0.30, 1.84) N m s/rad.
+        """
+        pub = LeeGains.published()
+        scale = jnp.diag(nominal.J) / jnp.asarray(PUBLISHED_INERTIA)
+        return _strong(
+            LeeGains(
+                k_x=pub.k_x, k_v=pub.k_v, k_R=pub.k_R * scale, k_Omega=pub.k_Omega * scale, tau_Omega_d=pub.tau_Omega_d
+            )
+        )
+
+
+def _strong(gains: LeeGains) -> LeeGains:
+    """Every leaf as a strongly typed float array (weak types would make jit recompile between settings)."""
+    return LeeGains(**{f.name: jnp.asarray(getattr(gains, f.name), dtype=float) for f in fields(gains)})
 
 
 @pytree_dataclass
@@ -118,9 +138,10 @@ def lee_attitude_errors(R: Array, omega: Array, R_d: Array, Omega_d: Array) -> t
     return e_R, e_W
 
 
-def lee_moment(R: Array, omega: Array, R_d: Array, Omega_d: Array, dOmega_d: Array, k_R: Array,
-               k_Omega: Array, J0: Array) -> tuple[Array, Array, Array]:
-    """The moment of Lee et al. (16) in body axes [N m], with e_R and e_Ω.
+def lee_moment(
+    R: Array, omega: Array, R_d: Array, Omega_d: Array, dOmega_d: Array, k_R: Array, k_Omega: Array, J0: Array
+) -> tuple[Array, Array, Array]:
+    """The control moment of Lee et al. [Lee, moment] in body axes [N m], with e_R and e_Ω.
 
     M = −k_R e_R − k_Ω e_Ω + ω×J0ω − J0(ω^ RᵀR_d Ω_d − RᵀR_d Ω̇_d); gains element-wise (shape (3,) or scalar).
 
@@ -134,8 +155,12 @@ def lee_moment(R: Array, omega: Array, R_d: Array, Omega_d: Array, dOmega_d: Arr
     """
     e_R, e_W = lee_attitude_errors(R, omega, R_d, Omega_d)
     RtRd = R.T @ R_d
-    M = (-k_R * e_R - k_Omega * e_W + jnp.cross(omega, J0 @ omega)
-         - J0 @ (jnp.cross(omega, RtRd @ Omega_d) - RtRd @ dOmega_d))  # [Lee, moment]
+    M = (
+        -k_R * e_R
+        - k_Omega * e_W
+        + jnp.cross(omega, J0 @ omega)
+        - J0 @ (jnp.cross(omega, RtRd @ Omega_d) - RtRd @ dOmega_d)
+    )  # [Lee, moment]
     return M, e_R, e_W
 
 
@@ -177,4 +202,3 @@ class Lee:
         u = jnp.concatenate([jnp.atleast_1d(u_v), M / model.input_gains(nom)])  # u_ω = B⁻¹M
         internals = {"e_R": e_R, "e_Omega": e_W, "Omega_d": Omega_d}
         return finish(u, R_d, nom, internals), LeeState(R_d_prev=R_d, Omega_d=Omega_d)
-

@@ -17,7 +17,8 @@ Attitude error ``e_att`` (static option ``attitude``):
 * ``"euler"``: ZYX Euler-angle error, raw for roll and pitch (*not* wrapped) and wrapped for yaw, mapped to
   body rates by W(Θ) (ω = W(Θ) Θ̇). From roll +120° to −120° it turns 240° the long way (spec §5.2).
 
-Anti-windup: both integrators are clamped (|I_v| ≤ 5 m/s², |I_ω| ≤ I_ω,max), and an axis stops integrating
+The integrators hold the integral *times its gain* (PX4's convention), so their clamps are in output units:
+|I_v| ≤ 5 m/s² (spec §6 "anti-windup ±5") and |I_ω| ≤ I_ω,max [rad/s²]. Anti-windup: an axis stops integrating
 while its output is saturated in the direction the error would push it (conditional integration): the
 safeguard of the thrust vector for I_v (and the mixer's collective for z), the mixer's applied u versus the
 requested u for I_ω. The mixer flags come from the *same* control period (the integrators are updated after
@@ -27,6 +28,8 @@ hover, position loop and I_v frozen.
 """
 
 from __future__ import annotations
+
+from dataclasses import fields, replace
 
 import jax.numpy as jnp
 from jax import Array
@@ -44,8 +47,18 @@ from quadctl.errors import ConfigError
 from quadctl.model import QuadrotorParams, State
 from quadctl.trajectory import Reference
 
-__all__ = ["ATTITUDE_VARIANTS", "PID", "RATE_INT_LIMIT_FRACTION", "VEL_INT_LIMIT", "PIDGains", "PIDState",
-           "euler_attitude_error", "euler_rates_to_body", "quat_attitude_error"]
+__all__ = [
+    "ATTITUDE_VARIANTS",
+    "PID",
+    "RATE_INT_LIMIT_FRACTION",
+    "VEL_INT_LIMIT",
+    "PIDGains",
+    "PIDState",
+    "euler_attitude_error",
+    "euler_rates_to_body",
+    "quat_attitude_error",
+    "rate_integrator_limit",
+]
 
 #: Attitude-error variants of :class:`PID`.
 ATTITUDE_VARIANTS = ("quaternion", "euler")
@@ -53,8 +66,10 @@ ATTITUDE_VARIANTS = ("quaternion", "euler")
 VEL_INT_LIMIT = 5.0
 #: Rate integrator clamp as a fraction of the torque authority at hover collective (PX4 MC_RR_INT_LIM = 0.3).
 RATE_INT_LIMIT_FRACTION = 0.3
-#: Excess below which an output counts as unsaturated (m/s² for the thrust vector, rad²/s² for u).
+#: Excess [m/s²] below which the thrust vector counts as unsaturated by the safeguard.
 _SAT_TOL = 1e-9
+#: Relative excess below which a mixer input counts as unsaturated (|u_req − u_applied| ≤ tol·(1 + |u_req|)).
+_MIX_RTOL = 1e-6
 
 _E3 = jnp.array([0.0, 0.0, 1.0])
 
@@ -105,11 +120,22 @@ class PIDGains:
         """
         Lambda_p, K_p = jnp.array([1.5, 1.5, 2.0]), jnp.array([2.0, 2.0, 3.0])
         K_w = jnp.array([30.0, 30.0, 15.0])
-        return PIDGains(K_pos=K_p * Lambda_p / (Lambda_p + K_p), K_vel=Lambda_p + K_p,
-                        K_Iv=jnp.array([1.0, 1.0, 2.0]), K_Dv=jnp.zeros(3),
-                        I_v_max=jnp.full(3, VEL_INT_LIMIT), K_att=jnp.array([8.0, 8.0, 4.0]),
-                        yaw_weight=jnp.asarray(0.4), K_r=K_w, K_Ir=K_w / 2.0, K_dr=jnp.zeros(3),
-                        I_w_max=rate_integrator_limit(nominal), tau_D=jnp.asarray(0.01))
+        return _strong(
+            PIDGains(
+                K_pos=K_p * Lambda_p / (Lambda_p + K_p),
+                K_vel=Lambda_p + K_p,
+                K_Iv=[1.0, 1.0, 2.0],
+                K_Dv=jnp.zeros(3),
+                I_v_max=jnp.full(3, VEL_INT_LIMIT),
+                K_att=[8.0, 8.0, 4.0],
+                yaw_weight=0.4,
+                K_r=K_w,
+                K_Ir=K_w / 2.0,
+                K_dr=jnp.zeros(3),
+                I_w_max=rate_integrator_limit(nominal),
+                tau_D=0.01,
+            )
+        )
 
     @staticmethod
     def paper_style(nominal: QuadrotorParams) -> PIDGains:
@@ -123,10 +149,27 @@ class PIDGains:
         """
         d = PIDGains.default(nominal)
         K_r = jnp.array([15.0, 15.0, 8.0])
-        return PIDGains(K_pos=jnp.array([0.95, 0.95, 1.0]), K_vel=jnp.array([1.8, 1.8, 4.0]),
-                        K_Iv=jnp.array([0.4, 0.4, 2.0]), K_Dv=jnp.array([0.2, 0.2, 0.0]), I_v_max=d.I_v_max,
-                        K_att=jnp.array([4.0, 4.0, 2.0]), yaw_weight=d.yaw_weight, K_r=K_r, K_Ir=K_r / 2.0,
-                        K_dr=jnp.zeros(3), I_w_max=d.I_w_max, tau_D=d.tau_D)
+        return _strong(
+            PIDGains(
+                K_pos=[0.95, 0.95, 1.0],
+                K_vel=[1.8, 1.8, 4.0],
+                K_Iv=[0.4, 0.4, 2.0],
+                K_Dv=[0.2, 0.2, 0.0],
+                I_v_max=d.I_v_max,
+                K_att=[4.0, 4.0, 2.0],
+                yaw_weight=d.yaw_weight,
+                K_r=K_r,
+                K_Ir=K_r / 2.0,
+                K_dr=jnp.zeros(3),
+                I_w_max=d.I_w_max,
+                tau_D=d.tau_D,
+            )
+        )
+
+
+def _strong(gains: PIDGains) -> PIDGains:
+    """Every leaf as a strongly typed float array (weak types would make jit recompile between settings)."""
+    return PIDGains(**{f.name: jnp.asarray(getattr(gains, f.name), dtype=float) for f in fields(gains)})
 
 
 def rate_integrator_limit(nominal: QuadrotorParams) -> Array:
@@ -136,8 +179,13 @@ def rate_integrator_limit(nominal: QuadrotorParams) -> Array:
     """
     w2h = nominal.m * nominal.g / (4.0 * nominal.K_b)
     delta = jnp.minimum(nominal.omega_max**2 - w2h, w2h - nominal.omega_min**2)
-    tau_max = jnp.stack([nominal.K_b * 2.0 * nominal.l * delta, nominal.K_b * 2.0 * nominal.l * delta,
-                         nominal.K_b * nominal.K_d * 4.0 * delta])
+    tau_max = jnp.stack(
+        [
+            nominal.K_b * 2.0 * nominal.l * delta,
+            nominal.K_b * 2.0 * nominal.l * delta,
+            nominal.K_b * nominal.K_d * 4.0 * delta,
+        ]
+    )
     return RATE_INT_LIMIT_FRACTION * tau_max / jnp.diag(nominal.J)
 
 
@@ -201,6 +249,12 @@ def _quat_between(src: Array, dst: Array) -> Array:
     return _safe_normalize(jnp.where(opposite, q_opp, q_reg))
 
 
+def _z_axis(q: Array) -> Array:
+    """Body z axis in the inertial frame, R(q) e3, of a (not necessarily unit) quaternion."""
+    w, x, y, z = q / jnp.linalg.norm(q)
+    return jnp.stack([2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y)])
+
+
 def quat_attitude_error(q: Array, q_d: Array, yaw_weight: Array | float = 1.0) -> Array:
     """PX4 AttitudeControl attitude error e = 2 sin(θ_e/2) n_e [rad-like] in body axes, shape (3,).
 
@@ -210,8 +264,7 @@ def quat_attitude_error(q: Array, q_d: Array, yaw_weight: Array | float = 1.0) -
     cos(w acos q_mix,w), sin(w asin q_mix,z); written here with the equivalent half angle
     atan2(q_mix,z, q_mix,w), whose derivative stays finite). Invariant under q → −q and q_d → −q_d.
     """
-    e_z = so3.matrix_from_quat(q)[:, 2]
-    e_z_d = so3.matrix_from_quat(q_d)[:, 2]
+    e_z, e_z_d = _z_axis(q), _z_axis(q_d)
     q_tilt = _quat_between(e_z, e_z_d)
     singular = (jnp.abs(q_tilt[1]) > 1.0 - 1e-5) | (jnp.abs(q_tilt[2]) > 1.0 - 1e-5)
     qd_red = jnp.where(singular, q_d, _qmul(q_tilt, q))  # reduced desired attitude (tilt only)
@@ -307,8 +360,9 @@ class PID:
         alpha = g.K_r * e_w + cs.I_w - g.K_dr * wdot_f  # rate PID [rad/s²]
         tau = nom.J @ alpha + jnp.cross(x.omega, nom.J @ x.omega)
         u = jnp.concatenate([jnp.atleast_1d(u_v), tau / model.input_gains(nom)])
-        u_excess = u - model.mix(u, nom)[1]  # requested − applied (finish() mixes the same u)
-        tol_u = 1e-6 * (1.0 + jnp.abs(u))
+        cmd = finish(u, R_d, nom, {})
+        u_excess = u - cmd.u  # requested − applied by the mixer
+        tol_u = _MIX_RTOL * (1.0 + jnp.abs(u))
         hold_w = _hold(u_excess[1:], e_w, tol_u[1:])
         I_w = jnp.clip(jnp.where(hold_w, cs.I_w, cs.I_w + dt * g.K_Ir * e_w), -g.I_w_max, g.I_w_max)
         hold_v = _hold(q_excess, e_vel, _SAT_TOL)
@@ -317,7 +371,14 @@ class PID:
             I_v = cs.I_v
         else:
             I_v = jnp.clip(jnp.where(hold_v, cs.I_v, cs.I_v + dt * g.K_Iv * e_vel), -g.I_v_max, g.I_v_max)
-        internals = {"e_att": e_att, "rate_sp": rate_sp, "e_omega": e_w, "I_v": I_v, "I_w": I_w,
-                     "hold_v": hold_v.astype(u.dtype), "hold_w": hold_w.astype(u.dtype)}
+        internals = {
+            "e_att": e_att,
+            "rate_sp": rate_sp,
+            "e_omega": e_w,
+            "I_v": I_v,
+            "I_w": I_w,
+            "hold_v": hold_v.astype(u.dtype),
+            "hold_w": hold_w.astype(u.dtype),
+        }
         new = PIDState(I_v=I_v, I_w=I_w, v_prev=x.v, a_f=a_f, w_prev=x.omega, wdot_f=wdot_f)
-        return finish(u, R_d, nom, internals), new
+        return replace(cmd, internals=internals), new

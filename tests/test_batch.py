@@ -1,0 +1,123 @@
+"""The batched engine: same results as one-vehicle runs, no recompilation, debuggable, differentiable."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from quadctl import batch, model, sim, trajectory
+from quadctl.controllers.registry import make_controller
+from quadctl.scenarios import load_scenario
+
+pytestmark = pytest.mark.filterwarnings("ignore:.*triangle")
+
+#: Batched and one-vehicle results must agree to this absolute tolerance.
+BATCH_TOL = 1e-10
+DURATION = 2.0
+
+
+@pytest.fixture(scope="module")
+def mission():
+    """The uncertain mission (gusts, lag, drag), shortened, with per-vehicle mass and sensor noise."""
+    sc = load_scenario("paper-mission").with_options(duration=DURATION)
+    noisy = sim.Sensors.make(sigma_p=0.01, sigma_v=0.02, sigma_R=0.003, sigma_gyro=0.02)
+    plants = [replace(sc.plant, params=sc.plant.params.with_(m=m), sensors=noisy) for m in (1.1, 1.2, 1.3)]
+    return sc, plants
+
+
+@pytest.mark.parametrize("name", ["adsc", "lee", "pid", "pid-euler"])
+def test_batch_equals_single_vehicle_runs(mission, name: str) -> None:
+    sc, plants = mission
+    ctrl = make_controller(name, sc.nominal)
+    phases = tuple((a, b) for _, a, b in sc.phases)
+    seeds = np.array([3, 4, 5])
+    x0s = [replace(sc.x0, p=sc.x0.p + jnp.array([0.0, 0.0, 0.1 * i])) for i in range(3)]
+    res = batch.run_batch(
+        batch.broadcast(ctrl, 3), batch.stack(plants), sc.trajectory, batch.stack(x0s), seeds, sc.timing, phases
+    )
+    for i in range(3):
+        carry, metrics = jax.jit(sim.rollout_metrics, static_argnames=("timing", "phases"))(
+            ctrl, plants[i], sc.trajectory, x0s[i], jax.random.PRNGKey(int(seeds[i])), sc.timing, phases
+        )
+        assert int(carry.status) == int(res.status[i])
+        np.testing.assert_allclose(res.x.p[i], np.asarray(carry.x.p), rtol=0, atol=BATCH_TOL)
+        np.testing.assert_allclose(res.x.R[i], np.asarray(carry.x.R), rtol=0, atol=BATCH_TOL)
+        np.testing.assert_allclose(res.metrics["rms_p"][i], np.asarray(metrics["rms_p"]), rtol=0, atol=BATCH_TOL)
+    # the vehicles really differ (mass, start, noise), so the comparison above is not trivial
+    assert np.ptp(res.metrics["rms_p"][:, :, 3].sum(axis=1)) > 1e-3
+
+
+def test_rerun_is_bit_identical(mission) -> None:
+    sc, plants = mission
+    ctrl = make_controller("adsc", sc.nominal)
+    args = (
+        batch.broadcast(ctrl, 3),
+        batch.stack(plants),
+        sc.trajectory,
+        batch.broadcast(sc.x0, 3),
+        [1, 2, 3],
+        sc.timing,
+        tuple((a, b) for _, a, b in sc.phases),
+    )
+    a, b = batch.run_batch(*args), batch.run_batch(*args)
+    assert np.array_equal(a.x.p, b.x.p) and np.array_equal(a.metrics["iae_p"], b.metrics["iae_p"])
+
+
+def test_step_function_is_not_recompiled_for_new_data() -> None:
+    nom = model.QuadrotorParams.paper()
+    traj = trajectory.Hover(point=jnp.array([0.0, 0.0, 1.0]), psi=jnp.asarray(0.0), duration=0.05)
+    timing = sim.Timing.make(0.05)
+    ctrl = make_controller("adsc", nom)
+    f = jax.jit(lambda c, p, x: sim.rollout(c, p, traj, x, jax.random.PRNGKey(0), timing, record=False)[0].x.p)
+    for m in (1.0, 1.1, 1.2):  # new plant data, same shapes
+        true = nom.with_(m=m)
+        jax.block_until_ready(f(ctrl, sim.Plant.ideal(true), model.State.hover(true, position=[0.0, 0.0, 1.0])))
+    assert f._cache_size() == 1
+    # the chunked driver reuses one compiled chunk too (strong types in the initial carry)
+    n_before = sim._advance_jit._cache_size()
+    for m in (1.0, 1.1):
+        true = nom.with_(m=m)
+        sim.run(ctrl, sim.Plant.ideal(true), traj, model.State.hover(true), sim.Timing.make(0.05), chunk_seconds=0.01)
+    assert sim._advance_jit._cache_size() - n_before <= 1
+
+
+def test_disable_jit_still_runs_a_small_case() -> None:
+    nom = model.QuadrotorParams.paper()
+    traj = trajectory.Hover(point=jnp.array([0.0, 0.0, 1.0]), psi=jnp.asarray(0.0), duration=0.003)
+    timing = sim.Timing.make(0.003)
+    ctrl = make_controller("adsc", nom)
+    x0 = model.State.hover(nom, position=[0.0, 0.0, 0.9])
+    with jax.disable_jit():
+        carry, rec = sim.rollout(ctrl, sim.Plant.ideal(nom), traj, x0, jax.random.PRNGKey(0), timing)
+    jitted, _ = jax.jit(lambda x: sim.rollout(ctrl, sim.Plant.ideal(nom), traj, x, jax.random.PRNGKey(0), timing))(x0)
+    assert rec["t"].shape == (3,)
+    np.testing.assert_allclose(np.asarray(carry.x.p), np.asarray(jitted.x.p), atol=1e-12)
+
+
+def test_gradient_of_rollout_cost_matches_finite_differences() -> None:
+    """d(∫‖e_p‖² dt)/d(log gains) through a 1.5 s recovery, against central differences."""
+    nom = model.QuadrotorParams.paper()
+    traj = trajectory.Hover(point=jnp.array([0.0, 0.0, 1.0]), psi=jnp.asarray(0.0), duration=1.5)
+    timing = sim.Timing.make(1.5, control_dt=2e-3)
+    ctrl = make_controller("adsc", nom)
+    x0 = model.State.hover(nom, position=[0.3, -0.2, 0.8])
+    plant = sim.Plant.ideal(nom)
+
+    def cost(log_gains: jnp.ndarray) -> jnp.ndarray:
+        g = replace(ctrl.gains, Lambda_p=jnp.exp(log_gains[:3]), K_p=jnp.exp(log_gains[3:]))
+        _, rec = sim.rollout(replace(ctrl, gains=g), plant, traj, x0, jax.random.PRNGKey(0), timing)
+        e = rec["x"].p - rec["ref"].p
+        return jnp.sum(e * e) * timing.control_dt
+
+    theta = jnp.log(jnp.concatenate([ctrl.gains.Lambda_p, ctrl.gains.K_p]))
+    grad = jax.jit(jax.grad(cost))(theta)
+    f = jax.jit(cost)
+    h = 1e-5
+    fd = np.array([(f(theta.at[i].add(h)) - f(theta.at[i].add(-h))) / (2 * h) for i in range(6)])
+    assert np.all(np.isfinite(np.asarray(grad)))
+    np.testing.assert_allclose(np.asarray(grad), fd, rtol=1e-4, atol=1e-8)
+    assert np.abs(fd).max() > 1e-3  # the cost really depends on these gains
