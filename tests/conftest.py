@@ -1,8 +1,8 @@
 """Shared fixtures: the paper's plant, a seeded RNG, a shared jitted rollout and small controller stubs.
 
-The paper's Table-2 inertia (I_zz = 0.1) violates the triangle inequality, so :func:`quadctl.model.make_params`
-warns; the ``paper_params`` fixture builds it with exactly that warning silenced (every other warning still shows,
-and tests that check the warning itself use ``pytest.warns``).
+The paper's Table-2 inertia (I_zz = 0.1) violates the triangle inequality, so
+:func:`quadctl.model.make_params` warns; the ``paper_params`` fixture builds it with exactly that warning
+silenced (every other warning still shows, and tests that check the warning itself use ``pytest.warns``).
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ def paper_params() -> QuadrotorParams:
 
 @pytest.fixture(scope="session")
 def paper_params_factory() -> Callable[..., QuadrotorParams]:
-    """Build paper parameters with changes, e.g. ``factory(omega_min=0.0)``; the triangle warning is silenced."""
+    """Paper parameters with changes, e.g. ``factory(omega_min=0.0)``; the triangle warning is silenced."""
 
     def build(I_zz: float = 0.1, **changes: float) -> QuadrotorParams:
         p = make_paper_params(I_zz)

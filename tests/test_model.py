@@ -39,7 +39,7 @@ def random_mixer_inputs(rng: np.random.Generator, n: int) -> np.ndarray:
                      rng.normal(0.0, 3000.0, n), rng.normal(0.0, 20000.0, n)], axis=1)
 
 
-# --------------------------------------------------------------------------------------------- allocation
+# ------------------------------------------------------------------------------------------ allocation
 
 
 def test_allocation_matrix_is_rotor_geometry(paper_params: QuadrotorParams) -> None:
@@ -79,7 +79,8 @@ def test_wrench_u_round_trip(paper_params: QuadrotorParams, rng: np.random.Gener
         np.testing.assert_allclose(tau2, tau, rtol=1e-14)
 
 
-def test_controller_input_model_matches_plant(paper_params: QuadrotorParams, rng: np.random.Generator) -> None:
+def test_controller_input_model_matches_plant(paper_params: QuadrotorParams,
+                                              rng: np.random.Generator) -> None:
     """u = M_u Ω² maps through u_to_wrench to exactly the plant's body_wrench(Ω) (eq 15 corrected, E4)."""
     M = np.asarray(model.input_matrix(paper_params.l))
     for Om in rng.uniform(10.0, 110.0, size=(20, 4)):
@@ -123,7 +124,7 @@ def test_rigid_body_derivative_hover_and_gyroscopic(paper_params: QuadrotorParam
     np.testing.assert_allclose(Rd, [[0.0, -0.5, 2.0], [0.5, 0.0, -1.0], [-2.0, 1.0, 0.0]], atol=1e-15)
 
 
-# --------------------------------------------------------------------------------------------- mixer
+# ----------------------------------------------------------------------------------------------- mixer
 
 
 def test_mixer_output_within_rotor_limits(paper_params: QuadrotorParams, rng: np.random.Generator) -> None:
@@ -188,7 +189,7 @@ def test_mixer_reduces_yaw_before_roll_pitch(paper_params: QuadrotorParams) -> N
     np.testing.assert_allclose(ua_neg[3], -ua[3], rtol=1e-12)
 
 
-def test_mixer_scales_roll_pitch_and_drops_yaw_when_roll_pitch_infeasible(paper_params: QuadrotorParams) -> None:
+def test_mixer_scales_roll_pitch_and_drops_yaw_when_infeasible(paper_params: QuadrotorParams) -> None:
     p = paper_params
     S = float(p.omega_max) ** 2 - float(p.omega_min) ** 2
     u = np.array([_hover_u(p), 8000.0, -4000.0, 5000.0])  # span(δ_rp) = 16000 > S = 12000
@@ -232,11 +233,11 @@ def test_mixer_clips_pure_collective(paper_params: QuadrotorParams, c: float) ->
 
 
 def test_mixer_hover_demand_gives_hover_speed(paper_params: QuadrotorParams) -> None:
-    Om, ua = mix1(np.array([_hover_u(paper_params), 0.0, 0.0, 0.0]), paper_params)
+    Om, _ = mix1(np.array([_hover_u(paper_params), 0.0, 0.0, 0.0]), paper_params)
     np.testing.assert_allclose(Om, np.full(4, float(model.hover_speed(paper_params))), rtol=1e-14)
 
 
-# --------------------------------------------------------------------------------------------- parameters
+# ------------------------------------------------------------------------------------------ parameters
 
 
 GOOD = {"m": 1.0, "J": np.diag([0.01, 0.01, 0.02]), "K_b": 5e-4, "K_d": 0.1, "l": 0.5, "omega_min": 10.0,
@@ -259,7 +260,7 @@ def test_make_params_accepts_physical_params_without_warning() -> None:
         ({"m": float("nan")}, r"plant\.mass"),
         ({"J": np.diag([0.01, -0.01, 0.02])}, r"plant\.inertia.*positive definite"),
         ({"J": np.diag([0.01, 0.0, 0.02])}, r"plant\.inertia.*positive definite"),
-        ({"J": np.array([[0.01, 0.002, 0.0], [0.0, 0.01, 0.0], [0.0, 0.0, 0.02]])}, r"plant\.inertia.*symmetric"),
+        ({"J": np.diag([0.01, 0.01, 0.02]) + np.triu(np.full((3, 3), 2e-3), 1)}, r"plant\.inertia.*symm"),
         ({"J": np.eye(2)}, r"plant\.inertia.*3×3"),
         ({"K_b": 0.0}, r"plant\.K_b"),
         ({"K_d": -0.1}, r"plant\.K_d"),
@@ -306,7 +307,8 @@ def test_perturbed_plant_matches_spec(paper_params: QuadrotorParams) -> None:
     np.testing.assert_allclose(t.J, np.array([[0.0125, 5e-4, 3e-4], [5e-4, 0.0125, 0.0], [3e-4, 0.0, 0.125]]),
                                rtol=1e-15)
     np.testing.assert_allclose([float(t.K_b), float(t.K_d)], [4.5e-4, 0.12], rtol=1e-15)
-    np.testing.assert_allclose(float(t.K_b / t.m), 0.75 * float(paper_params.K_b / paper_params.m), rtol=1e-14)
+    theta_v0 = float(paper_params.K_b / paper_params.m)
+    np.testing.assert_allclose(float(t.K_b / t.m), 0.75 * theta_v0, rtol=1e-14)
     assert float(t.omega_max) == float(paper_params.omega_max)
 
 

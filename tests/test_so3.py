@@ -1,4 +1,4 @@
-"""SO(3) maps: round trips, edge angles (0, tiny, near π, π), Jacobians, projection, Euler angles, quaternions."""
+"""SO(3) maps: round trips, edge angles (0, tiny, near π, π), Jacobians, projection, Euler, quaternions."""
 
 from __future__ import annotations
 
@@ -52,7 +52,7 @@ def assert_rotation(R: np.ndarray, tol: float = EPS_TOL) -> None:
     np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=tol)
 
 
-# ------------------------------------------------------------------------------------------------- hat / vee
+# ------------------------------------------------------------------------------------------- hat / vee
 
 
 def test_hat_is_cross_product_and_vee_inverts_it(rng: np.random.Generator) -> None:
@@ -70,7 +70,7 @@ def test_vee_of_skew_matrix_round_trips(rng: np.random.Generator) -> None:
     np.testing.assert_allclose(so3.skew_part(M), so3.vee(0.5 * S), atol=EPS_TOL)
 
 
-# ------------------------------------------------------------------------------------------------- exp / log
+# ------------------------------------------------------------------------------------------- exp / log
 
 
 def test_exp_matches_scipy(rng: np.random.Generator) -> None:
@@ -151,7 +151,7 @@ def test_gradient_of_log_exp_is_identity(theta: float) -> None:
     np.testing.assert_allclose(g, np.eye(3), atol=1e-9)
 
 
-# ------------------------------------------------------------------------------------------------- Jacobians
+# ------------------------------------------------------------------------------------------- Jacobians
 
 
 def _fd_right_jacobian(e: np.ndarray) -> np.ndarray:
@@ -167,10 +167,13 @@ def _fd_right_jacobian(e: np.ndarray) -> np.ndarray:
     return np.stack(cols, axis=1)
 
 
+_dexp = jax.jit(jax.jacfwd(_so3.exp))
+
+
 def _jacfwd_right_jacobian(e: np.ndarray) -> np.ndarray:
     """vee(exp(e)ᵀ ∂exp(e + δ)/∂δ) at δ = 0, by forward-mode differentiation."""
     R = so3.exp(jnp.asarray(e))
-    dR = jax.jacfwd(so3.exp)(jnp.asarray(e))  # (3, 3, 3): dR[..., k] = ∂R/∂e_k
+    dR = _dexp(jnp.asarray(e))  # (3, 3, 3): dR[..., k] = ∂R/∂e_k
     return np.stack([np.asarray(so3.vee(R.T @ dR[..., k])) for k in range(3)], axis=1)
 
 
@@ -218,7 +221,7 @@ def test_right_jacobian_inverse_random(rng: np.random.Generator) -> None:
     np.testing.assert_allclose(prod, np.broadcast_to(np.eye(3), prod.shape), atol=1e-10)
 
 
-# ------------------------------------------------------------------------------------------------- projection
+# ------------------------------------------------------------------------------------------ projection
 
 
 def test_project_gives_rotation_and_is_nearest(rng: np.random.Generator) -> None:
@@ -264,7 +267,7 @@ def test_orthonormalize_is_identity_on_rotations(rng: np.random.Generator) -> No
     np.testing.assert_allclose(so3.orthonormalize(R), R, atol=EPS_TOL)
 
 
-# ------------------------------------------------------------------------------------------------- Euler, angles
+# --------------------------------------------------------------------------------------- Euler, angles
 
 
 def test_euler_zyx_round_trip(rng: np.random.Generator) -> None:
@@ -281,9 +284,10 @@ def test_euler_zyx_round_trip(rng: np.random.Generator) -> None:
 
 def test_rot_xyz_are_right_handed() -> None:
     a = 0.3
-    np.testing.assert_allclose(so3.rot_x(a) @ np.array([0.0, 1.0, 0.0]), [0.0, np.cos(a), np.sin(a)], atol=EPS_TOL)
-    np.testing.assert_allclose(so3.rot_y(a) @ np.array([0.0, 0.0, 1.0]), [np.sin(a), 0.0, np.cos(a)], atol=EPS_TOL)
-    np.testing.assert_allclose(so3.rot_z(a) @ np.array([1.0, 0.0, 0.0]), [np.cos(a), np.sin(a), 0.0], atol=EPS_TOL)
+    c, s = np.cos(a), np.sin(a)
+    np.testing.assert_allclose(so3.rot_x(a) @ np.array([0.0, 1.0, 0.0]), [0.0, c, s], atol=EPS_TOL)
+    np.testing.assert_allclose(so3.rot_y(a) @ np.array([0.0, 0.0, 1.0]), [s, 0.0, c], atol=EPS_TOL)
+    np.testing.assert_allclose(so3.rot_z(a) @ np.array([1.0, 0.0, 0.0]), [c, s, 0.0], atol=EPS_TOL)
 
 
 def test_wrap_angle() -> None:
@@ -310,7 +314,7 @@ def test_geodesic_angle_recovers_construction_angle(theta: float, rng: np.random
     np.testing.assert_allclose(so3.geodesic_angle(Q @ R1, Q @ R2), d12, atol=1e-9)
 
 
-# ------------------------------------------------------------------------------------------------- quaternions
+# ----------------------------------------------------------------------------------------- quaternions
 
 
 def test_quaternion_round_trip(rng: np.random.Generator) -> None:

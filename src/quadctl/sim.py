@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import IntEnum
 from typing import Any
 
@@ -296,6 +296,12 @@ def control_period(
     return new, record
 
 
+def finished(carry: Carry) -> Carry:
+    """Mark a run that reached its last step without an exit event as ``COMPLETED``."""
+    status = jnp.where(carry.status == ExitStatus.RUNNING, ExitStatus.COMPLETED, carry.status).astype(jnp.int32)
+    return replace(carry, status=status)
+
+
 def advance(
     carry: Carry,
     controller: Controller,
@@ -325,15 +331,10 @@ def rollout(
     record: bool = True,
 ) -> tuple[Carry, dict[str, Any] | None]:
     """The whole run as one pure function: ``(final carry, records)``. Batch it with ``jax.vmap``."""
-    return advance(
-        init_carry(controller, trajectory, x0, key),
-        controller,
-        plant,
-        trajectory,
-        timing,
-        timing.n_steps,
-        record,
+    carry, records = advance(
+        init_carry(controller, trajectory, x0, key), controller, plant, trajectory, timing, timing.n_steps, record
     )
+    return finished(carry), records
 
 
 _advance_jit = jax.jit(advance, static_argnames=("timing", "n", "record"))
@@ -374,7 +375,7 @@ def run(
     if bad.size:
         n_keep = int(bad[0]) + 1
     recs = jax.tree_util.tree_map(lambda a: a[:n_keep], recs)
-    return carry, recs
+    return finished(carry), recs
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -463,4 +464,4 @@ def rollout_metrics(
 
     init = (init_carry(controller, trajectory, x0, key), RunningMetrics.zeros(len(phases)))
     (carry, acc), _ = jax.lax.scan(step, init, None, length=timing.n_steps)
-    return carry, acc.summary(timing.control_dt)
+    return finished(carry), acc.summary(timing.control_dt)

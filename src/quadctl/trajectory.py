@@ -47,8 +47,9 @@ class Reference:
 
 def _P(x: Array) -> Array:
     """∫₀ˣ S, with S the clipped smoothstep: 0 for x < 0, x³ − x⁴/2 on [0, 1], x − ½ beyond."""
-    xc = jnp.clip(x, 0.0, 1.0)
-    return xc**3 - 0.5 * xc**4 + jnp.maximum(x - 1.0, 0.0)
+    # piecewise by `where`, not clip/maximum: their derivatives split 0.5/0.5 at a tie, which made v_d and a_d
+    # wrong exactly at the blend end points under jit(vmap(jvp))
+    return jnp.where(x <= 0.0, 0.0, jnp.where(x >= 1.0, x - 0.5, x**3 - 0.5 * x**4))
 
 
 def blended_ramp(t: Array, t_a: Array, t_b: Array, T_b: Array) -> Array:

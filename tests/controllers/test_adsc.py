@@ -51,7 +51,7 @@ def uncertain_runs():
 
 def test_exact_plant_tracks_the_mission() -> None:
     sc, carry, rec = fly("paper-mission-ideal")
-    assert int(carry.status) == sim.ExitStatus.RUNNING  # ran to the end without an exit event
+    assert int(carry.status) == sim.ExitStatus.COMPLETED  # ran to the end without an exit event
     e = np.linalg.norm(rec["x"].p - rec["ref"].p, axis=1)
     t = rec["t"]
     # error decays to zero once the reference stops moving: the last second of hover2 and of the final ground
@@ -65,8 +65,8 @@ def test_exact_plant_tracks_the_mission() -> None:
 
 def test_adaptation_beats_no_adaptation_on_uncertain_mission(uncertain_runs) -> None:
     (sc, carry, rec), (_, carry0, rec0) = uncertain_runs
-    assert int(carry.status) == sim.ExitStatus.RUNNING
-    assert int(carry0.status) == sim.ExitStatus.RUNNING
+    assert int(carry.status) == sim.ExitStatus.COMPLETED
+    assert int(carry0.status) == sim.ExitStatus.COMPLETED
     for phase in ("takeoff", "hover", "path", "landing"):
         rms, rms0 = phase_rms(sc, rec, phase), phase_rms(sc, rec0, phase)
         assert rms * ADAPTATION_MARGIN < rms0, f"{phase}: adaptive {rms:.3f} m vs frozen {rms0:.3f} m"
@@ -97,7 +97,7 @@ def test_adaptive_parameters_stay_in_bounds_and_move_toward_truth(uncertain_runs
     true_diag = np.diagonal(np.linalg.inv(np.asarray(p.J))) * np.asarray([p.K_b, p.K_b, p.K_b * p.K_d])
     roll = 0
     assert abs(tw[-1, roll] - true_diag[roll]) < abs(tw0[roll] - true_diag[roll])  # moved toward the truth
-    assert int(carry4.status) == sim.ExitStatus.RUNNING
+    assert int(carry4.status) == sim.ExitStatus.COMPLETED
 
 
 def test_rbf_weights_stay_bounded_with_sensor_noise() -> None:
@@ -120,7 +120,7 @@ def test_rbf_weights_stay_bounded_with_sensor_noise() -> None:
             )
         )
     norms_a = np.asarray(norms)
-    assert int(carry.status) == sim.ExitStatus.RUNNING
+    assert int(carry.status) == sim.ExitStatus.RUNNING  # `advance` segments: no exit event so far
     assert np.all(norms_a[:, 0] <= float(g.W_max_v) + 1e-12)
     assert np.all(norms_a[:, 1] <= float(g.W_max_omega) + 1e-12)
     # no drift: the second half does not grow beyond the first half's maximum by more than 20 %

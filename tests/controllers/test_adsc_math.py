@@ -102,7 +102,7 @@ def test_log_map_attitude_loop_converges_from_everywhere(roa_starts) -> None:
     assert angle0.max() == pytest.approx(180.0)
     ctrl = ADSC(gains=ADSCGains.default(), nominal=model.QuadrotorParams.paper())
     err, status, orth = settle_from(ctrl, R0, w0)
-    assert np.all(status == sim.ExitStatus.RUNNING)  # finished the horizon without any exit event
+    assert np.all(status == sim.ExitStatus.COMPLETED)  # finished the horizon without any exit event
     assert err.max() < ROA_TOL_DEG, f"not converged from {angle0[err.argmax()]:.1f}°"
     assert orth.max() < 1e-9  # R_d stays a rotation in every step
 
