@@ -43,6 +43,8 @@ MAX_SPEED = 100.0
 MAX_RATE = 200.0
 #: Vertical speed at ground contact [m/s] above which the vehicle has crashed.
 CRASH_SPEED = 2.0
+#: Control periods per iteration of the compiled time loop (loop overhead vs compile time; measured best at 1–2).
+SCAN_UNROLL = 1
 #: Tilt [rad] at ground contact above which the vehicle has crashed.
 CRASH_TILT = math.radians(60.0)
 
@@ -277,7 +279,10 @@ def control_period(
         y, c = physics_step(t + j * timing.dt, x, cmd.omega_cmd, plant, timing.dt)
         return y, crashed | c
 
-    x_new, crashed = jax.lax.fori_loop(0, timing.n_sub, body, (carry.x, jnp.asarray(False)))
+    if timing.n_sub == 1:  # the common 1 kHz / 1 kHz case: no inner loop
+        x_new, crashed = body(jnp.asarray(0), (carry.x, jnp.asarray(False)))
+    else:
+        x_new, crashed = jax.lax.fori_loop(0, timing.n_sub, body, (carry.x, jnp.asarray(False)))
     running = (carry.status == ExitStatus.RUNNING) & (carry.k < n_total)
     status_new = check_state(x_new, crashed)
     ok = running & (status_new == ExitStatus.RUNNING)
@@ -318,7 +323,7 @@ def advance(
         c2, rec = control_period(c, controller, plant, trajectory, timing, n_total)
         return c2, (rec if record else None)
 
-    return jax.lax.scan(step, carry, None, length=n)
+    return jax.lax.scan(step, carry, None, length=n, unroll=SCAN_UNROLL)
 
 
 def rollout(
