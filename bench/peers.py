@@ -65,7 +65,7 @@ def main() -> None:
         out[f"crazyflow_{n}"] = crazyflow_rate(n, steps, reps)
     try:
         out["rotorpy_1"] = rotorpy_rate(2.0 if a.quick else 5.0)
-    except Exception as exc:  # noqa: BLE001  (report, do not hide, a peer that fails)
+    except Exception as exc:  # report, do not hide, a peer that fails
         out["rotorpy_error"] = float("nan")
         print(f"rotorpy failed: {exc!r}")
     print(json.dumps(out))
