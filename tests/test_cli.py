@@ -114,13 +114,6 @@ def test_scenarios_lists_shipped(capsys: pytest.CaptureFixture[str]) -> None:
     assert "gimbal" in out  # the testbed's description is shown
 
 
-def test_reproduce(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["reproduce", "--out", str(tmp_path), "--duration", "2", "--no-progress"]) == 0
-    out = capsys.readouterr().out
-    assert "takeoff" in out and all(f"{name}: completed at t = 2.000 s" in out for name in CONTROLLERS)
-    assert sorted(os.listdir(tmp_path)) == sorted(f"paper-mission-{c}.npz" for c in CONTROLLERS)
-
-
 def test_python_dash_m() -> None:
     env = {**os.environ, "PYTHONPATH": SRC + os.pathsep + os.environ.get("PYTHONPATH", "")}
     proc = subprocess.run(

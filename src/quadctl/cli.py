@@ -29,7 +29,7 @@ examples:
   quadctl simulate hover --controller hover           a 10 s hover on the exact plant
   quadctl simulate paper-mission --out out/           the paper's mission, saved as out/paper-mission-NAME.npz
   quadctl simulate my-scenario.toml --duration 5      your own scenario file, first 5 s only
-  quadctl reproduce --out out/                        the mission with every registered controller
+  quadctl reproduce --out report/                     the paper's three experiments: report/report.html
 
 Scenario files are TOML; see the shipped ones (quadctl scenarios) and the docstring of quadctl.scenarios for
 every key, its unit and its default. Results are NPZ files readable with quadctl.results.load().
@@ -107,23 +107,28 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=cmd_scenarios)
 
+    from quadctl.experiments.common import EXPERIMENTS
+
     p = sub.add_parser(
         "reproduce",
-        help="run the paper's mission with every registered controller",
-        description="Run the paper's mission (scenario paper-mission) with every registered controller and "
-        "print the per-phase comparison. (The full reproduction of the paper's figures and tables will "
-        "be added here.)",
+        help="reproduce the paper's three experiments and write an HTML report",
+        description="Run the paper's experiments — the mission (Figs 3–7), Table 4 and the 3-DOF testbed "
+        "(Figs 10–12) — with ADSC, the bandwidth-matched baselines and the paper-style baselines, and write PNG "
+        "figures, CSV tables and one self-contained report.html into DIR. Exit code 1 if a run did not complete "
+        "(the report is still written).",
     )
     p.add_argument(
-        "--out", "-o", type=Path, metavar="DIR", help="save each run as DIR/<scenario>-<controller>.npz"
+        "--out",
+        "-o",
+        type=Path,
+        default=Path("quadctl-report"),
+        metavar="DIR",
+        help="output directory, created if needed (default: ./%(default)s)",
     )
-    p.add_argument(
-        "--seed", type=int, default=0, metavar="N", help="sensor-noise seed (default: %(default)s)"
-    )
-    p.add_argument(
-        "--duration", type=float, metavar="S", help="truncate the mission to S seconds (quick checks)"
-    )
-    p.add_argument("--no-progress", action="store_true", help="never show the progress bars")
+    p.add_argument("--seed", type=int, default=0, metavar="N", help="sensor-noise seed (default: %(default)s)")
+    p.add_argument("--only", choices=EXPERIMENTS, help="run one experiment only")
+    p.add_argument("--quick", action="store_true", help="shorten every run (smoke tests; not the paper's numbers)")
+    p.add_argument("--no-progress", action="store_true", help="never show the progress bar")
     p.set_defaults(func=cmd_reproduce)
     return parser
 
@@ -167,20 +172,13 @@ def cmd_scenarios(args: argparse.Namespace, out: TextIO) -> int:
 
 
 def cmd_reproduce(args: argparse.Namespace, out: TextIO) -> int:
-    """``quadctl reproduce``: the mission with every registered controller, one comparison table."""
-    from quadctl.experiments import run_mission_comparison
-    from quadctl.results import summary_table
+    """``quadctl reproduce``: the paper's experiments, their tables on stdout and the report in ``--out``."""
+    from quadctl.experiments.report import reproduce, summary_text
 
-    results = run_mission_comparison(
-        args.out, seed=args.seed, duration=args.duration, progress=not args.no_progress
-    )
-    print(f"scenario {results[0].scenario if results else 'paper-mission'}, seed {args.seed}", file=out)
-    print(summary_table(results), file=out)
-    for r in results:
-        print(f"{r.controller}: {r.message}", file=out)
-    if args.out is not None:
-        print(f"saved {len(results)} result(s) to {args.out}", file=out)
-    return EXIT_OK
+    rep = reproduce(args.out, seed=args.seed, only=args.only, quick=args.quick, progress=not args.no_progress)
+    print(summary_text(rep), file=out)
+    print(f"\nwrote {len(rep.files)} files to {rep.out} (report: {rep.report}) in {rep.wall_s:.0f} s", file=out)
+    return EXIT_OK if rep.completed else EXIT_NOT_COMPLETED
 
 
 def _show_warning(

@@ -1,0 +1,346 @@
+"""Building blocks shared by the experiments: one run, controller entries, the matched-bandwidth rule, slim
+traces for plotting, atomic file writes, progress over runs and the software versions.
+
+:func:`simulate` is the one-run building block (scenario + registered controller → :class:`SimResult`).
+An experiment is a list of :class:`Entry` (a label, a registered controller, gain overrides and the setting
+it belongs to) flown on one or more scenarios; each run is reduced at once to its metrics and a
+:class:`Trace` (the few time series the figures need), so a whole reproduction stays small in memory.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import os
+import platform
+import tempfile
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from quadctl import sim
+from quadctl.controllers.registry import default_controller, make_controller
+from quadctl.model import QuadrotorParams
+from quadctl.results import SimResult
+from quadctl.scenarios import Scenario, load_scenario
+
+__all__ = [
+    "EXPERIMENTS",
+    "MATCHED_RULE",
+    "PROGRESS_DELAY_S",
+    "Entry",
+    "RunBar",
+    "Trace",
+    "adsc_gain_overrides",
+    "euler_deg",
+    "geodesic_deg",
+    "matched_overrides",
+    "result_path",
+    "run_entry",
+    "simulate",
+    "software_versions",
+    "wrap_deg",
+    "write_atomic",
+]
+
+#: The experiments of the reproduction, in report order (``quadctl reproduce --only NAME``).
+EXPERIMENTS = ("mission", "table4", "testbed")
+
+#: Seconds of wall time before a progress bar appears (short runs stay quiet).
+PROGRESS_DELAY_S = 1.0
+
+#: The matched-bandwidth rule of controller-spec §6, as stated in the report.
+MATCHED_RULE = (
+    "Every baseline gets the linearised closed loop of the ADSC it is compared with. Position: ADSC's "
+    "poles are at −Λ_p and −K_p, so Lee uses k_x = K_pΛ_p and k_v = Λ_p + K_p (acceleration gains, "
+    "F_d = m0(−k_x e_p − k_v e_v + …)), and the PID uses K_pos = K_pΛ_p/(Λ_p + K_p), K_vel = Λ_p + K_p "
+    "(the same characteristic polynomial), K_Iv = (1, 1, 2) 1/s². Attitude: ADSC's linearised loop is "
+    "ë = −K_ωK_R e − K_ω ė, so Lee uses k_R = J0 K_ω K_R and k_Ω = J0 K_ω (torque gains), and the PID uses "
+    "K_att = K_R and K_rate = K_ω (with K_Ir = K_ω/2). Per axis, element-wise, with the ADSC gains of the "
+    "experiment (controller-spec §4; the testbed's for the testbed)."
+)
+
+
+def result_path(out: str | Path, scenario: str, controller: str) -> Path:
+    """Where a run is saved: ``out/<scenario>-<controller>.npz``."""
+    return Path(out) / f"{scenario}-{controller}.npz"
+
+
+# ------------------------------------------------------------------------------------------------------------
+# One run
+# ------------------------------------------------------------------------------------------------------------
+
+
+@contextmanager
+def _progress_bar(enabled: bool, desc: str, timing: sim.Timing) -> Iterator[Callable[[int, int], None] | None]:
+    """A tqdm bar in simulated seconds, shown only when the run takes longer than :data:`PROGRESS_DELAY_S`."""
+    if not enabled:
+        yield None
+        return
+    total = timing.n_steps * timing.control_dt
+    with tqdm(
+        total=round(total, 6),
+        desc=desc,
+        unit="s",
+        delay=PROGRESS_DELAY_S,
+        leave=False,
+        bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} s simulated [{elapsed}<{remaining}]",
+    ) as bar:
+
+        def update(done: int, n_steps: int) -> None:
+            bar.update(round(done * timing.control_dt, 6) - bar.n)
+
+        yield update
+
+
+def simulate(
+    scenario: Scenario | str | Path,
+    controller: str | None = None,
+    *,
+    seed: int | None = None,
+    duration: float | None = None,
+    overrides: dict[str, Any] | None = None,
+    progress: bool = False,
+    **options: Any,
+) -> SimResult:
+    """Run one scenario with one registered controller.
+
+    Parameters
+    ----------
+    scenario : a compiled :class:`Scenario`, a shipped scenario name or a TOML path
+    controller : a name in :data:`quadctl.controllers.registry.CONTROLLERS`
+        (default: :func:`default_controller`)
+    seed : sensor-noise seed (default: the scenario's ``[sim] seed``)
+    duration : simulated time [s] (default: the scenario's)
+    overrides, options : gain overrides and controller options, see :func:`make_controller`
+    progress : show a progress bar on stderr if the run takes more than :data:`PROGRESS_DELAY_S`
+    """
+    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    if duration is not None or seed is not None:
+        sc = sc.with_options(duration=duration, seed=seed)
+    name = controller or default_controller()
+    ctrl = make_controller(name, sc.nominal, overrides, **options)
+    with _progress_bar(progress, f"{sc.name} / {name}", sc.timing) as update:
+        carry, records = sim.run(ctrl, sc.plant, sc.trajectory, sc.x0, sc.timing, seed=sc.seed, progress=update)
+    return SimResult.from_run(
+        carry,
+        records,
+        scenario=sc.name,
+        controller=name,
+        seed=sc.seed,
+        phases=sc.phases,
+        control_dt=sc.timing.control_dt,
+    )
+
+
+# ------------------------------------------------------------------------------------------------------------
+# Controller entries and the matched-bandwidth rule
+# ------------------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Entry:
+    """One controller as an experiment flies it.
+
+    Attributes
+    ----------
+    key : the label in tables, figures and CSV files (e.g. ``"pid"``, ``"lee-published"``)
+    controller : the registered controller name (:data:`quadctl.controllers.registry.CONTROLLERS`)
+    setting : ``"proposed"`` (ADSC), ``"fair"`` (matched bandwidth), ``"paper-style"`` or ``"ablation"``
+    overrides : gain overrides passed to :func:`make_controller` (empty: the registry's gains)
+    """
+
+    key: str
+    controller: str
+    setting: str
+    overrides: Mapping[str, Any] = field(default_factory=dict)
+
+
+def run_entry(sc: Scenario, entry: Entry, progress: bool = False) -> SimResult:
+    """Fly ``entry`` on ``sc``; the result is labelled with ``entry.key``."""
+    result = simulate(sc, entry.controller, overrides=dict(entry.overrides) or None, progress=progress)
+    return dataclasses.replace(result, controller=entry.key)
+
+
+def adsc_gain_overrides(gains: Any) -> dict[str, np.ndarray]:
+    """Every field of an :class:`~quadctl.controllers.adsc.ADSCGains` as a gain-override dict."""
+    return {f.name: np.asarray(getattr(gains, f.name)) for f in dataclasses.fields(gains)}
+
+
+def matched_overrides(controller: str, adsc_gains: Any, nominal: QuadrotorParams) -> dict[str, np.ndarray]:
+    """Gain overrides that give baseline ``controller`` ("lee", "pid" or "pid-euler") the linearised
+    bandwidth of an ADSC with ``adsc_gains`` on the nominal model (the rule :data:`MATCHED_RULE`).
+
+    For :meth:`ADSCGains.default` this reproduces the registry's matched ``LeeGains.default`` and
+    ``PIDGains.default``.
+    """
+    Lp = np.asarray(adsc_gains.Lambda_p, dtype=float)
+    Kp = np.asarray(adsc_gains.K_p, dtype=float)
+    KR = np.asarray(adsc_gains.K_R, dtype=float)
+    Kw = np.asarray(adsc_gains.K_omega, dtype=float)
+    if controller in ("lee", "lee-published"):
+        J0 = np.diag(np.asarray(nominal.J, dtype=float))
+        return {"k_x": Kp * Lp, "k_v": Lp + Kp, "k_R": J0 * Kw * KR, "k_Omega": J0 * Kw}
+    if controller in ("pid", "pid-euler"):
+        return {"K_pos": Kp * Lp / (Lp + Kp), "K_vel": Lp + Kp, "K_att": KR, "K_r": Kw, "K_Ir": Kw / 2.0}
+    raise ValueError(f"no matched-bandwidth rule for controller {controller!r} (lee, pid, pid-euler)")
+
+
+# ------------------------------------------------------------------------------------------------------------
+# Angles (NumPy, on stacks of rotation matrices)
+# ------------------------------------------------------------------------------------------------------------
+
+
+def geodesic_deg(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """Geodesic angle ‖log(AᵀB)‖ [deg] of stacks (..., 3, 3): atan2(‖skew(AᵀB)∨‖, (tr(AᵀB) − 1)/2)."""
+    E = np.swapaxes(np.asarray(A), -1, -2) @ np.asarray(B)
+    c = 0.5 * (np.trace(E, axis1=-2, axis2=-1) - 1.0)
+    s = 0.5 * np.stack([E[..., 2, 1] - E[..., 1, 2], E[..., 0, 2] - E[..., 2, 0], E[..., 1, 0] - E[..., 0, 1]], -1)
+    return np.degrees(np.arctan2(np.linalg.norm(s, axis=-1), c))
+
+
+def euler_deg(R: np.ndarray) -> np.ndarray:
+    """ZYX Euler angles (roll, pitch, yaw) [deg] of R = Rz(ψ)Ry(θ)Rx(φ), stacks (..., 3, 3) → (..., 3)."""
+    R = np.asarray(R)
+    phi = np.arctan2(R[..., 2, 1], R[..., 2, 2])
+    theta = -np.arcsin(np.clip(R[..., 2, 0], -1.0, 1.0))
+    psi = np.arctan2(R[..., 1, 0], R[..., 0, 0])
+    return np.degrees(np.stack([phi, theta, psi], -1))
+
+
+def wrap_deg(a: np.ndarray) -> np.ndarray:
+    """Wrap angles [deg] to (−180, 180]."""
+    return 180.0 - np.mod(180.0 - np.asarray(a), 360.0)
+
+
+# ------------------------------------------------------------------------------------------------------------
+# Slim traces for the figures
+# ------------------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Trace:
+    """The time series the figures need, decimated (N samples; every array has a leading time axis).
+
+    ``euler``, ``euler_c`` and ``euler_ref`` are ZYX Euler angles [deg] of R, R_c and R_ref; ``att_c`` and
+    ``att_ref`` the geodesic angles [deg] from R to R_c and R_ref; ``tau`` the applied body torque
+    B u_ω [N m] under the nominal model.
+    """
+
+    key: str
+    status: str
+    message: str
+    t: np.ndarray  # (N,) s
+    p: np.ndarray  # (N, 3) m
+    p_d: np.ndarray  # (N, 3) m
+    euler: np.ndarray  # (N, 3) deg
+    euler_c: np.ndarray  # (N, 3) deg
+    euler_ref: np.ndarray  # (N, 3) deg
+    att_c: np.ndarray  # (N,) deg
+    att_ref: np.ndarray  # (N,) deg
+    omega_cmd: np.ndarray  # (N, 4) rad/s
+    tau: np.ndarray  # (N, 3) N m
+
+    @staticmethod
+    def from_result(result: SimResult, nominal: QuadrotorParams, every: int = 1) -> Trace:
+        """Keep every ``every``-th sample of ``result``."""
+        s = slice(None, None, max(1, int(every)))
+        B = np.array([float(nominal.K_b), float(nominal.K_b), float(nominal.K_b * nominal.K_d)])
+        R, R_c, R_ref = result.R[s], result.R_c[s], result.R_ref[s]
+        return Trace(
+            key=result.controller,
+            status=result.status.name,
+            message=result.message,
+            t=result.t[s],
+            p=result.p[s],
+            p_d=result.p_d[s],
+            euler=result.euler[s],
+            euler_c=result.euler_c[s],
+            euler_ref=euler_deg(R_ref),
+            att_c=geodesic_deg(R_c, R),
+            att_ref=geodesic_deg(R_ref, R),
+            omega_cmd=result.omega_cmd[s],
+            tau=result.u[s, 1:] * B,
+        )
+
+
+# ------------------------------------------------------------------------------------------------------------
+# Files, progress, versions
+# ------------------------------------------------------------------------------------------------------------
+
+
+def write_atomic(path: str | os.PathLike[str], data: bytes | str) -> Path:
+    """Write ``data`` (text as UTF-8) to a temporary file next to ``path``, fsync it, then ``os.replace``
+    it over ``path``: a reader sees the old file or the new one, never a partial one. Returns the path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    raw = data.encode("utf-8") if isinstance(data, str) else data
+    tmp_name = None
+    try:
+        with tempfile.NamedTemporaryFile(delete=False, dir=path.parent, prefix=f".{path.name}.", suffix=".tmp") as tmp:
+            tmp_name = tmp.name
+            tmp.write(raw)
+            tmp.flush()
+            os.fsync(tmp.fileno())
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp_name, 0o666 & ~umask)
+        os.replace(tmp_name, path)
+    except BaseException:
+        if tmp_name is not None:
+            with contextlib.suppress(OSError):
+                os.unlink(tmp_name)
+        raise
+    return path
+
+
+class RunBar:
+    """A tqdm bar over the runs of a reproduction (stderr); ``enabled=False`` makes it silent."""
+
+    def __init__(self, total: int, enabled: bool = True) -> None:
+        self._bar = tqdm(
+            total=total,
+            desc="quadctl reproduce",
+            unit="run",
+            disable=not enabled,
+            bar_format="{desc}: {n}/{total} runs |{bar}| [{elapsed}<{remaining}] {postfix}",
+        )
+
+    def start(self, what: str) -> None:
+        """Show which run is in progress."""
+        self._bar.set_postfix_str(what, refresh=False)
+
+    def done(self) -> None:
+        """One run finished."""
+        self._bar.update(1)
+
+    def close(self) -> None:
+        self._bar.set_postfix_str("", refresh=False)
+        self._bar.close()
+
+
+def software_versions() -> dict[str, str]:
+    """Versions of Python, the numerical stack and quadctl (for the report)."""
+    import jax
+    import jaxlib
+    import matplotlib
+    import scipy
+
+    import quadctl
+
+    return {
+        "python": platform.python_version(),
+        "quadctl": quadctl.__version__,
+        "jax": jax.__version__,
+        "jaxlib": jaxlib.__version__,
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "matplotlib": matplotlib.__version__,
+        "platform": f"{platform.system()} {platform.machine()}",
+        "jax backend": jax.default_backend(),
+    }

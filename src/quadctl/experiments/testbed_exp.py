@@ -1,0 +1,157 @@
+"""Experiment 3, the paper's 3-DOF testbed (Figs 10–12): the vehicle on a gimbal with ±35° roll/pitch stops,
+a pendulum torque and joint friction, controlled at 100 Hz from two fused noisy IMUs and a biased gyro,
+scored on the encoders; roll ±20° and yaw ±45° pulses and three "stick impacts" (controller-spec §5.3,
+scenario ``paper-testbed``).
+
+ADSC flies with its testbed gains (:meth:`ADSCGains.testbed`); the fair baselines ``lee`` and ``pid`` are
+matched to *those* gains by :func:`quadctl.experiments.common.matched_overrides`; the paper-style
+baselines keep their registry gains.
+
+Metrics per controller: IAE per Euler axis of the encoder reading against the command,
+∫|wrap(Θ_c,i − Θ_enc,i)| dt [deg s], their sum, the geodesic IAE of the true attitude against the command
+[deg s], the largest encoder |roll| and |pitch| [deg] (the stops are at ±35°) and the fraction of control
+periods with a rotor command at a limit (chatter shows as a large fraction).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from quadctl.controllers.adsc import ADSCGains
+from quadctl.experiments.common import (
+    Entry,
+    RunBar,
+    Trace,
+    adsc_gain_overrides,
+    matched_overrides,
+    run_entry,
+    wrap_deg,
+)
+from quadctl.scenarios import Scenario, load_scenario
+from quadctl.testbed import encoder_reading
+
+__all__ = [
+    "QUICK_DURATION",
+    "STOP_LIMIT_DEG",
+    "TESTBED_SCENARIO",
+    "TestbedExperiment",
+    "TestbedMetrics",
+    "default_entries",
+    "run_testbed",
+]
+
+#: The shipped scenario of the testbed.
+TESTBED_SCENARIO = "paper-testbed"
+#: Simulated time [s] of a ``--quick`` run: the first two impacts (7 s roll, 16 s pitch) and their recovery.
+QUICK_DURATION = 17.5
+#: The gimbal's roll/pitch stops [deg] (the scenario's ``[gimbal] limit_deg``).
+STOP_LIMIT_DEG = 35.0
+
+
+def default_entries(sc: Scenario) -> tuple[Entry, ...]:
+    """ADSC with the testbed gains, the baselines matched to them, and the paper-style baselines."""
+    gains = ADSCGains.testbed()
+    return (
+        Entry("adsc", "adsc", "proposed", adsc_gain_overrides(gains)),
+        Entry("lee", "lee", "fair", matched_overrides("lee", gains, sc.nominal)),
+        Entry("pid", "pid", "fair", matched_overrides("pid", gains, sc.nominal)),
+        Entry("pid-euler-paper", "pid-euler-paper", "paper-style"),
+        Entry("lee-published", "lee-published", "paper-style"),
+    )
+
+
+@dataclass(frozen=True)
+class TestbedMetrics:
+    """Testbed scores of one run (see the module docstring); angles in deg, IAE in deg s."""
+
+    iae_roll: float
+    iae_pitch: float
+    iae_yaw: float
+    iae_geo: float
+    max_roll: float
+    max_pitch: float
+    sat_frac: float
+    status: str
+
+    @property
+    def iae_sum(self) -> float:
+        return self.iae_roll + self.iae_pitch + self.iae_yaw
+
+
+@dataclass(frozen=True)
+class TestbedExperiment:
+    """The testbed run of each entry: metrics, 100 Hz traces and encoder readings [deg] (N, 3)."""
+
+    scenario: Scenario
+    entries: tuple[Entry, ...]
+    metrics: dict[str, TestbedMetrics]
+    traces: dict[str, Trace]
+    encoders: dict[str, np.ndarray]
+
+    @property
+    def completed(self) -> bool:
+        return all(m.status == "COMPLETED" for m in self.metrics.values())
+
+    def rows(self) -> list[dict[str, Any]]:
+        """One row per controller."""
+        return [
+            {
+                "controller": e.key,
+                "setting": e.setting,
+                "IAE_roll_deg_s": m.iae_roll,
+                "IAE_pitch_deg_s": m.iae_pitch,
+                "IAE_yaw_deg_s": m.iae_yaw,
+                "IAE_sum_deg_s": m.iae_sum,
+                "IAE_geo_deg_s": m.iae_geo,
+                "max_abs_roll_deg": m.max_roll,
+                "max_abs_pitch_deg": m.max_pitch,
+                "rotor_limit_fraction": m.sat_frac,
+                "status": m.status,
+            }
+            for e in self.entries
+            for m in [self.metrics[e.key]]
+        ]
+
+
+def run_testbed(
+    seed: int = 0,
+    quick: bool = False,
+    bar: RunBar | None = None,
+    entries: Sequence[Entry] | None = None,
+) -> TestbedExperiment:
+    """Fly the testbed with each entry (default :func:`default_entries`; ``quick``: :data:`QUICK_DURATION`)."""
+    sc = load_scenario(TESTBED_SCENARIO).with_options(duration=QUICK_DURATION if quick else None, seed=seed)
+    entries = tuple(entries) if entries is not None else default_entries(sc)
+    metrics: dict[str, TestbedMetrics] = {}
+    traces: dict[str, Trace] = {}
+    encoders: dict[str, np.ndarray] = {}
+    for e in entries:
+        if bar is not None:
+            bar.start(f"testbed / {e.key}")
+        result = run_entry(sc, e)
+        enc = encoder_reading(np.radians(result.euler))
+        cmd = Trace.from_result(result, sc.nominal)
+        w = result.weights()
+        err = np.abs(wrap_deg(cmd.euler_ref - enc))
+        iae = (w[:, None] * err).sum(axis=0)
+        lo, hi = float(sc.nominal.omega_min), float(sc.nominal.omega_max)
+        at_limit = np.any((result.omega_cmd <= lo + 1e-9) | (result.omega_cmd >= hi - 1e-9), axis=1)
+        metrics[e.key] = TestbedMetrics(
+            iae_roll=float(iae[0]),
+            iae_pitch=float(iae[1]),
+            iae_yaw=float(iae[2]),
+            iae_geo=float(np.sum(w * cmd.att_ref)),
+            max_roll=float(np.max(np.abs(enc[:, 0]))),
+            max_pitch=float(np.max(np.abs(enc[:, 1]))),
+            sat_frac=float(np.mean(at_limit)),
+            status=result.status.name,
+        )
+        traces[e.key] = cmd
+        encoders[e.key] = enc
+        if bar is not None:
+            bar.done()
+    return TestbedExperiment(scenario=sc, entries=entries, metrics=metrics, traces=traces, encoders=encoders)

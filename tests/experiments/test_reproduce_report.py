@@ -1,0 +1,166 @@
+"""``quadctl reproduce``: every file is written, report.html is self-contained, the output is deterministic,
+files are replaced atomically, and the command line works."""
+
+from __future__ import annotations
+
+import base64
+import csv
+import io
+import os
+import warnings
+from pathlib import Path
+
+import pytest
+from experiments_quick import quick_reproduction
+
+import quadctl
+from quadctl.cli import EXIT_ERROR, main
+from quadctl.experiments import common
+from quadctl.experiments.report import Reproduction, reproduce
+from quadctl.experiments.table4 import TABLE4_CASES
+
+pytestmark = pytest.mark.filterwarnings("ignore:.*triangle inequality:UserWarning")
+
+
+@pytest.fixture(scope="session")
+def quick_report(tmp_path_factory: pytest.TempPathFactory) -> Reproduction:
+    """The shared quick reproduction (see ``experiments_quick``)."""
+    return quick_reproduction(tmp_path_factory)
+
+
+FIGURES = {
+    "fig3_mission_path3d.png",
+    "fig4_mission_position.png",
+    "fig5_mission_euler.png",
+    "fig6_mission_position_error.png",
+    "fig7_mission_attitude_error.png",
+    "table4_response.png",
+    "table4_iae.png",
+    "fig10_testbed_euler.png",
+    "fig11_testbed_errors.png",
+    "fig12_testbed_inputs.png",
+}
+TABLES = {"mission_errors.csv", "table4_runs.csv", "table4_paper_style.csv", "table4_fair.csv", "testbed_iae.csv"}
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def read_csv(path: Path) -> list[dict[str, str]]:
+    return list(csv.DictReader(io.StringIO(path.read_text(encoding="utf-8"))))
+
+
+def test_writes_every_file_and_nothing_else(quick_report: Reproduction) -> None:
+    names = set(os.listdir(quick_report.out))
+    assert names == FIGURES | TABLES | {"report.html"}  # no temporary files left behind
+    assert quick_report.files[-1] == quick_report.report  # the report is written last
+    for name in FIGURES:
+        assert (quick_report.out / name).read_bytes().startswith(PNG_MAGIC)
+    assert quick_report.completed
+
+
+def test_report_embeds_every_figure(quick_report: Reproduction) -> None:
+    text = quick_report.report.read_text(encoding="utf-8")
+    assert text.count('src="data:image/png;base64,') == len(FIGURES)
+    for name in FIGURES:
+        b64 = base64.b64encode((quick_report.out / name).read_bytes()).decode("ascii")
+        assert b64 in text, name  # the very bytes of the PNG on disk
+    assert "<img" in text and 'src="fig' not in text  # nothing points outside the file
+
+
+def test_report_contents(quick_report: Reproduction) -> None:
+    text = quick_report.report.read_text(encoding="utf-8")
+    # tables, with the paper's numbers beside ours
+    assert text.count("<table>") >= 6
+    for case in TABLE4_CASES:
+        for value in case.paper:
+            assert f'<td class="paper">{value:.0f}</td>' in text
+    for head in ("ours PID/ADSC", "paper PID/Proposed", "IAE_eul ADSC", "steady ADSC [deg]", "IAE roll"):
+        assert head in text
+    # definitions, matched-bandwidth rule, reading, scenarios, versions, seed
+    assert "IAE_geo = ∫ angle(R_refᵀR) dt in deg·s" in text
+    assert "k_R = J0 K_ω K_R" in text and "K_att = K_R and K_rate = K_ω" in text
+    assert quick_report.reading and quick_report.reading.split(".")[0] in text
+    for toml_fragment in ('name = "paper-mission"', 'name = "paper-table4-120-dist"', "[gimbal]"):
+        assert toml_fragment in text
+    versions = common.software_versions()
+    for pkg in ("python", "jax", "numpy", "quadctl"):
+        assert f"<td>{versions[pkg]}</td>" in text
+    assert f"quadctl {quadctl.__version__}, seed 0" in text
+    assert "Quick mode" in text
+
+
+def test_csv_tables(quick_report: Reproduction) -> None:
+    out = quick_report.out
+    mission = read_csv(out / "mission_errors.csv")
+    assert {r["controller"] for r in mission} == {e.key for e in quick_report.mission.entries}
+    assert {"hover", "total"} <= {r["phase"] for r in mission}
+    fair = read_csv(out / "table4_fair.csv")
+    assert [r["scenario"] for r in fair] == [c.scenario for c in TABLE4_CASES]
+    for r in fair:  # the ratio columns are the quotients of the value columns
+        assert float(r["PID/ADSC"]) == pytest.approx(float(r["PID"]) / float(r["ADSC"]), rel=1e-4)
+        assert float(r["paper_Lee/Proposed"]) == pytest.approx(
+            float(r["paper_Lee"]) / float(r["paper_Proposed"]), rel=1e-5
+        )
+    runs = read_csv(out / "table4_runs.csv")
+    assert len(runs) == len(TABLE4_CASES) * len(quick_report.table4.entries)
+    assert all(r["status"] == "COMPLETED" for r in runs)
+    testbed = read_csv(out / "testbed_iae.csv")
+    assert [r["controller"] for r in testbed] == [e.key for e in quick_report.testbed.entries]
+
+
+def test_deterministic(quick_report: Reproduction, tmp_path: Path) -> None:
+    """A second quick run with the same seed writes byte-identical tables and report."""
+    again = reproduce(tmp_path, seed=quick_report.seed, quick=True, progress=False)
+    for name in TABLES:
+        assert (tmp_path / name).read_bytes() == (quick_report.out / name).read_bytes(), name
+    assert again.reading == quick_report.reading
+    assert again.report.read_bytes() == quick_report.report.read_bytes()
+
+
+def test_write_atomic_replaces_and_cleans_up(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    target = tmp_path / "sub" / "report.html"
+    common.write_atomic(target, "old")
+    assert target.read_text() == "old"
+
+    def fail(src: str, dst: str) -> None:
+        raise OSError("disk full")
+
+    monkeypatch.setattr(os, "replace", fail)
+    with pytest.raises(OSError, match="disk full"):
+        common.write_atomic(target, "new")
+    assert target.read_text() == "old"  # the old file is intact ...
+    assert os.listdir(target.parent) == ["report.html"]  # ... and no temporary file is left
+
+
+def test_cli_reproduce_only(quick_report: Reproduction, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        code = main(
+            ["reproduce", "--quick", "--only", "table4", "--seed", "0", "--out", str(tmp_path), "--no-progress"]
+        )
+    assert code == 0
+    out = capsys.readouterr().out
+    assert "Table 4, fair (matched bandwidth)" in out and "Reading: " in out and "Mission" not in out
+    assert sorted(os.listdir(tmp_path)) == sorted(
+        [
+            "report.html",
+            "table4_response.png",
+            "table4_iae.png",
+            "table4_runs.csv",
+            "table4_paper_style.csv",
+            "table4_fair.csv",
+        ]
+    )
+    for name in ("table4_fair.csv", "table4_runs.csv"):  # same numbers as the full quick reproduction
+        assert (tmp_path / name).read_bytes() == (quick_report.out / name).read_bytes()
+
+
+def test_cli_reproduce_rejects_unknown_experiment(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["reproduce", "--only", "fig99"]) == EXIT_ERROR
+    assert "invalid choice" in capsys.readouterr().err
+
+
+def test_cli_reproduce_help(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["reproduce", "--help"]) == 0
+    out = capsys.readouterr().out
+    for opt in ("--out", "--seed", "--only", "--quick", "./quadctl-"):
+        assert opt in out
