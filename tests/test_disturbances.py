@@ -14,8 +14,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import OpenLoop
 from jax import Array
+from support import OpenLoop
 
 from quadctl import model, sim, so3
 from quadctl.disturbances import Disturbances, Gusts, Impacts, TorqueDisturbance, Turbulence, one_minus_cosine

@@ -8,7 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import TRIANGLE_WARNING
+from support import TRIANGLE_WARNING
 
 from quadctl import model
 from quadctl.errors import ConfigError

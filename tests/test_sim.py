@@ -11,8 +11,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from conftest import OpenLoop, at_rest, healthy
 from jax import Array
+from support import OpenLoop, at_rest, healthy
 
 from quadctl import model, sim, so3
 from quadctl.errors import ConfigError

@@ -130,6 +130,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="shorten every run (smoke tests; not the paper's numbers)")
     p.add_argument("--no-progress", action="store_true", help="never show the progress bar")
     p.set_defaults(func=cmd_reproduce)
+
+    from quadctl import cli_campaign
+
+    cli_campaign.register(sub)
     return parser
 
 

@@ -10,16 +10,23 @@ Everything here is off by default (:meth:`Disturbances.none`) and switched on by
   time window. The paper-mission turbulence is the deterministic three-sine model of the spec; a seeded Dryden
   turbulence is the same representation with amplitudes from the Dryden spectrum and random phases;
 * body torque disturbance: constant bias plus one sine per axis;
-* impacts: short 1-cosine pulses of body torque and/or inertial force.
+* impacts: short 1-cosine pulses of body torque and/or inertial force;
+* step wind: the wind jumps by a constant vector at given times (a fault case, :mod:`quadctl.faults`).
 """
 
 from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import field
+from typing import Any
 
 import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
 from quadctl._jax import pytree_dataclass
+from quadctl.errors import require
 
 
 def one_minus_cosine(t: Array, t0: Array, T: Array) -> Array:
@@ -43,6 +50,40 @@ class Gusts:
     def __call__(self, t: Array) -> Array:
         shape = one_minus_cosine(t, self.t0, self.T)
         return jnp.sum(shape[:, None] * self.V_m, axis=0)
+
+
+@pytree_dataclass
+class StepWind:
+    """Step changes of the wind: from t0 (S,) [s] on, the wind V (S, 3) [m/s] is added (the steps sum)."""
+
+    t0: Array
+    V: Array
+
+    @staticmethod
+    def none() -> StepWind:
+        return StepWind(t0=jnp.zeros(0), V=jnp.zeros((0, 3)))
+
+    @staticmethod
+    def make(steps: Sequence[tuple[float, Any]]) -> StepWind:
+        """Validated steps ``[(t0 [s], (V_x, V_y, V_z) [m/s]), ...]``."""
+        t0s, vs = [], []
+        for i, step in enumerate(steps):
+            name = f"faults.step_wind[{i}]"
+            require(isinstance(step, tuple | list) and len(step) == 2, name, step, "must be (t0 [s], velocity [m/s])")
+            t0, v = float(step[0]), np.asarray(step[1], dtype=float)
+            require(math.isfinite(t0) and t0 >= 0, f"{name}.t0", step[0], "must be a finite time ≥ 0 s")
+            require(
+                v.shape == (3,) and bool(np.all(np.isfinite(v))),
+                f"{name}.velocity",
+                step[1],
+                "must be 3 finite numbers [m/s]",
+            )
+            t0s.append(t0)
+            vs.append(v)
+        return StepWind(t0=jnp.asarray(np.asarray(t0s, dtype=float)), V=jnp.asarray(np.asarray(vs).reshape(-1, 3)))
+
+    def __call__(self, t: Array) -> Array:
+        return jnp.sum(jnp.where(t >= self.t0, 1.0, 0.0)[:, None] * self.V, axis=0)
 
 
 @pytree_dataclass
@@ -70,7 +111,17 @@ class Turbulence:
         a: list[float], f: list[float], phi: list[float], axis_phase: float, t_on: float, t_off: float
     ) -> Turbulence:
         """The same sines on every axis i, shifted by ``axis_phase · i`` (spec §2: 1.7 rad)."""
-        a_, f_, p_ = (np.asarray(x, dtype=float) for x in (a, f, phi))
+        a_, f_, p_ = (np.asarray(x, dtype=float).reshape(-1) for x in (a, f, phi))
+        require(
+            a_.size == f_.size == p_.size > 0,
+            "disturbances.turbulence",
+            (a_.size, f_.size, p_.size),
+            "a, f and phi must have the same, non-zero length",
+        )
+        require(bool(np.all(np.isfinite(a_)) and np.all(a_ >= 0)), "disturbances.turbulence.a", a, "must be ≥ 0 m/s")
+        require(bool(np.all(np.isfinite(f_)) and np.all(f_ > 0)), "disturbances.turbulence.f", f, "must be > 0 Hz")
+        require(bool(np.all(np.isfinite(p_))), "disturbances.turbulence.phi", phi, "must be finite [rad]")
+        require(math.isfinite(axis_phase), "disturbances.turbulence.axis_phase", axis_phase, "must be finite [rad]")
         phase = p_[None, :] + axis_phase * np.arange(3)[:, None]
         return Turbulence(
             a=jnp.asarray(np.tile(a_, (3, 1))),
@@ -98,6 +149,27 @@ class Turbulence:
         in [2π f_min, 2π f_max], and the Dryden longitudinal spectrum Φ(ω) = σ² (2L/πV) / (1 + (Lω/V)²), so the
         variance approaches σ² (the part of the spectrum inside the band).
         """
+        name = "disturbances.turbulence"
+        require(
+            all(math.isfinite(s) and s >= 0 for s in sigma) and len(sigma) == 3,
+            f"{name}.sigma",
+            sigma,
+            "must be 3 numbers ≥ 0 m/s",
+        )
+        require(
+            all(math.isfinite(x) and x > 0 for x in length) and len(length) == 3,
+            f"{name}.length",
+            length,
+            "must be 3 numbers > 0 m",
+        )
+        require(math.isfinite(airspeed) and airspeed > 0, f"{name}.airspeed", airspeed, "must be > 0 m/s")
+        require(isinstance(n_modes, int) and n_modes >= 1, f"{name}.n_modes", n_modes, "must be an integer ≥ 1")
+        require(
+            0 < f_min < f_max and math.isfinite(f_max),
+            f"{name}.f_min",
+            (f_min, f_max),
+            "must satisfy 0 < f_min < f_max < inf Hz",
+        )
         rng = np.random.default_rng(seed)
         w = 2 * np.pi * np.geomspace(f_min, f_max, n_modes + 1)
         wc, dw = 0.5 * (w[1:] + w[:-1]), np.diff(w)
@@ -169,7 +241,7 @@ class Disturbances:
     r_cp : centre of pressure relative to the CoM, body axes [m]
     C_DA : drag coefficient × area per inertial axis [m²]
     rho : air density [kg/m³]
-    gusts, turbulence : wind model [m/s]
+    gusts, turbulence, step_wind : wind model [m/s]
     torque : body torque disturbance [N m]
     impacts : torque/force pulses
     """
@@ -183,6 +255,7 @@ class Disturbances:
     turbulence: Turbulence
     torque: TorqueDisturbance
     impacts: Impacts
+    step_wind: StepWind = field(default_factory=StepWind.none)
 
     @staticmethod
     def none() -> Disturbances:
@@ -201,7 +274,7 @@ class Disturbances:
 
     def wind(self, t: Array) -> Array:
         """Wind velocity w(t) in the inertial frame [m/s]."""
-        return self.gusts(t) + self.turbulence(t)
+        return self.gusts(t) + self.turbulence(t) + self.step_wind(t)
 
     def external(self, t: Array, v: Array, R: Array, F: Array) -> tuple[Array, Array]:
         """Inertial force d_v [N] and body torque d_ω [N m] at time t for velocity v, attitude R, thrust F."""

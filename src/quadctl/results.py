@@ -33,12 +33,17 @@ key               shape         meaning [unit]
 ================  ============  =====================================================================
 
 Files are written atomically: to a temporary file in the target directory, flushed and fsync-ed, then renamed
-over the target with :func:`os.replace`, so a reader never sees a partial file.
+over the target with :func:`os.replace`, so a reader never sees a partial file. A write that fails removes its
+temporary file. A process killed mid-write (SIGKILL, power loss) cannot: the target is untouched (absent, or the
+previous complete file) but ``.NAME.PID.XXXXXXXX.tmp`` remains, and the next save to the same path removes such
+files of writers that are no longer running (judged by process id on this machine, POSIX; elsewhere they stay
+until removed by hand).
 """
 
 from __future__ import annotations
 
 import contextlib
+import glob
 import json
 import os
 import tempfile
@@ -424,13 +429,37 @@ def _file_mode(path: Path) -> int:
         return 0o666 & ~umask
 
 
+def _writer_alive(pid: int) -> bool:
+    """Whether process ``pid`` still runs (POSIX); True where that cannot be told."""
+    if os.name != "posix" or pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # e.g. another user's process
+        return True
+    return True
+
+
+def _remove_stale_temporaries(path: Path) -> None:
+    """Remove ``.NAME.PID.*.tmp`` files next to ``path`` left by writers that were killed mid-write."""
+    head = f".{path.name}."
+    for tmp in path.parent.glob(f"{glob.escape(head)}*.tmp"):
+        pid = tmp.name[len(head) :].split(".", 1)[0]
+        if pid.isdigit() and not _writer_alive(int(pid)):
+            with contextlib.suppress(OSError):
+                tmp.unlink()
+
+
 def _atomic_savez(path: Path, arrays: dict[str, np.ndarray]) -> None:
     """``np.savez`` to a temporary file next to ``path``, fsync, then ``os.replace`` it over ``path``."""
     path.parent.mkdir(parents=True, exist_ok=True)
+    _remove_stale_temporaries(path)
     tmp_name = None
     try:
         with tempfile.NamedTemporaryFile(
-            delete=False, dir=path.parent, prefix=f".{path.name}.", suffix=".tmp"
+            delete=False, dir=path.parent, prefix=f".{path.name}.{os.getpid()}.", suffix=".tmp"
         ) as tmp:
             tmp_name = tmp.name
             os.chmod(tmp_name, _file_mode(path))

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from enum import IntEnum
 from typing import Any
 
@@ -30,7 +30,8 @@ from quadctl import model, so3
 from quadctl._jax import pytree_dataclass, static
 from quadctl.controllers.base import Controller
 from quadctl.disturbances import Disturbances
-from quadctl.errors import ConfigError
+from quadctl.errors import ConfigError, require
+from quadctl.faults import Faults
 from quadctl.model import QuadrotorParams, State
 
 #: ‖RᵀR − I‖_max above which the state is declared off SO(3).
@@ -75,11 +76,14 @@ class ExitStatus(IntEnum):
 @pytree_dataclass
 class Sensors:
     """Measurement model: white noise on position [m], velocity [m/s], attitude (R ⊕ exp(N(0, σ_R²)), [rad]) and
-    gyro [rad/s], plus a constant gyro bias [rad/s]. All zero: the controller sees the true state.
+    gyro [rad/s], plus constant biases: gyro [rad/s], position [m], velocity [m/s] and attitude (R ⊕ R_bias, with
+    R_bias = exp(bias_R) from the rotation vector ``bias_R`` [rad] of :meth:`make`). All zero: the controller sees
+    the true state. Sensor *failures* (delay, low rate, dropout, stuck) are :class:`quadctl.faults.SensorFaults`.
 
     ``noisy`` (static) says whether noise is drawn at all; :meth:`none` and :meth:`make` set it False when every σ
     is zero, which saves the random-number generation in every control period (the costliest single operation of
-    a noiseless closed-loop step).
+    a noiseless closed-loop step). ``biased`` (static) likewise says whether the position, velocity and attitude
+    biases are applied (:func:`quadctl.faults.align` harmonises both flags for a batch).
     """
 
     sigma_p: Array
@@ -87,7 +91,11 @@ class Sensors:
     sigma_R: Array
     sigma_gyro: Array
     gyro_bias: Array
+    bias_p: Array = field(default_factory=lambda: jnp.zeros(3))
+    bias_v: Array = field(default_factory=lambda: jnp.zeros(3))
+    R_bias: Array = field(default_factory=lambda: jnp.eye(3))
     noisy: bool = static(True)
+    biased: bool = static(False)
 
     @staticmethod
     def none() -> Sensors:
@@ -100,20 +108,63 @@ class Sensors:
         sigma_R: float = 0.0,
         sigma_gyro: float = 0.0,
         gyro_bias: Any = (0.0, 0.0, 0.0),
+        bias_p: Any = (0.0, 0.0, 0.0),
+        bias_v: Any = (0.0, 0.0, 0.0),
+        bias_R: Any = (0.0, 0.0, 0.0),
     ) -> Sensors:
-        """Sensors with the given noise levels; ``noisy`` is set from whether any σ is non-zero."""
+        """Validated sensors: σ ≥ 0 [m, m/s, rad, rad/s]; biases 3 finite numbers [rad/s, m, m/s], ``bias_R`` a
+        rotation vector [rad] with ‖·‖ ≤ π. ``noisy`` is set from whether any σ is non-zero."""
+        for name, v, unit in (
+            ("sigma_p", sigma_p, "m"),
+            ("sigma_v", sigma_v, "m/s"),
+            ("sigma_R", sigma_R, "rad"),
+            ("sigma_gyro", sigma_gyro, "rad/s"),
+        ):
+            ok = not isinstance(v, bool | str) and np.ndim(v) == 0 and math.isfinite(float(v)) and float(v) >= 0
+            require(ok, f"sensors.{name}", v, f"must be a finite number ≥ 0 {unit}")
+        vecs = {}
+        for name, v, unit in (
+            ("gyro_bias", gyro_bias, "rad/s"),
+            ("bias_p", bias_p, "m"),
+            ("bias_v", bias_v, "m/s"),
+            ("bias_R", bias_R, "rad"),
+        ):
+            try:
+                a = np.asarray(v, dtype=float)
+            except (TypeError, ValueError):
+                a = np.full(0, np.nan)
+            require(
+                a.shape == (3,) and bool(np.all(np.isfinite(a))),
+                f"sensors.{name}",
+                v,
+                f"must be 3 finite numbers [{unit}]",
+            )
+            vecs[name] = a
+        require(
+            float(np.linalg.norm(vecs["bias_R"])) <= math.pi,
+            "sensors.bias_R",
+            bias_R,
+            "must be a rotation vector with norm ≤ π rad",
+        )
         f = lambda x: jnp.asarray(x, dtype=float)  # noqa: E731
         noisy = any(float(v) != 0.0 for v in (sigma_p, sigma_v, sigma_R, sigma_gyro))
+        biased = any(bool(np.any(vecs[k] != 0.0)) for k in ("bias_p", "bias_v", "bias_R"))
         return Sensors(
             sigma_p=f(sigma_p),
             sigma_v=f(sigma_v),
             sigma_R=f(sigma_R),
             sigma_gyro=f(sigma_gyro),
-            gyro_bias=f(gyro_bias),
+            gyro_bias=f(vecs["gyro_bias"]),
+            bias_p=f(vecs["bias_p"]),
+            bias_v=f(vecs["bias_v"]),
+            R_bias=so3.exp(f(vecs["bias_R"])),
             noisy=noisy,
+            biased=biased,
         )
 
     def measure(self, x: State, key: Array) -> State:
+        if self.biased:
+            x = State(p=x.p + self.bias_p, v=x.v + self.bias_v, R=x.R @ self.R_bias, omega=x.omega, Omega=x.Omega)
         if not self.noisy:
             return State(p=x.p, v=x.v, R=x.R, omega=x.omega + self.gyro_bias, Omega=x.Omega)
         n = jax.random.normal(key, (4, 3), dtype=x.p.dtype)
@@ -131,13 +182,14 @@ class Plant:
     """The true vehicle: parameters, disturbances, sensors and an optional gimbal (the 3-DOF testbed).
 
     ``gimbal`` is any pytree with ``torque(x: State) -> Array`` (extra body torque [N m]); ``attitude_only``
-    freezes p and v (a gimbal at the CoM).
+    freezes p and v (a gimbal at the CoM). ``faults`` are rotor, sensor and payload faults (none by default).
     """
 
     params: QuadrotorParams
     dist: Disturbances
     sensors: Sensors
     gimbal: Any = None
+    faults: Faults = field(default_factory=Faults.none)
     attitude_only: bool = static(False)
 
     @staticmethod
@@ -147,8 +199,10 @@ class Plant:
 
 def dynamics(t: Array, x: State, Omega_cmd: Array, plant: Plant) -> State:
     """Time derivative of the full state under a held rotor command."""
-    p, d = plant.params, plant.dist
-    F, tau = model.body_wrench(x.Omega, p)
+    p, d, faults = plant.params, plant.dist, plant.faults
+    if faults.payload_on:
+        p, d = faults.payload.apply(t, p, d)
+    F, tau = faults.rotors.wrench(t, x.Omega, p) if faults.rotors_on else model.body_wrench(x.Omega, p)
     f_ext, tau_ext = d.external(t, x.v, x.R, F)
     if plant.gimbal is not None:
         tau_ext = tau_ext + plant.gimbal.torque(x)
@@ -175,7 +229,12 @@ def rk4_step(t: Array, x: State, Omega_cmd: Array, plant: Plant, dt: float) -> S
 
 
 def physics_step(t: Array, x: State, Omega_cmd: Array, plant: Plant, dt: float) -> tuple[State, Array]:
-    """RK4 step plus ground contact. Returns the new state and whether this step was a crash."""
+    """RK4 step plus ground contact. Returns the new state and whether this step was a crash.
+
+    Rotor faults act here: the motors follow :meth:`quadctl.faults.RotorFaults.command` instead of ``Omega_cmd``.
+    """
+    if plant.faults.rotors_on:
+        Omega_cmd = plant.faults.rotors.command(t, Omega_cmd, x.Omega)
     lag = plant.dist.tau_m > 0
     x = State(p=x.p, v=x.v, R=x.R, omega=x.omega, Omega=jnp.where(lag, x.Omega, Omega_cmd))
     y = rk4_step(t, x, Omega_cmd, plant, dt)
@@ -207,7 +266,8 @@ def check_state(x: State, crashed: Array) -> Array:
 
 @pytree_dataclass
 class Carry:
-    """Loop state of a rollout: step index k, true state, controller state, status, event time, RNG key."""
+    """Loop state of a rollout: step index k, true state, controller state, status, event time, RNG key and the
+    state of the sensor faults (:class:`quadctl.faults.SensorState`; None when the plant has none)."""
 
     k: Array
     x: State
@@ -215,6 +275,7 @@ class Carry:
     status: Array
     t_event: Array
     key: Array
+    sensor: Any = None
 
 
 @dataclass(frozen=True)
@@ -249,9 +310,10 @@ class Timing:
         return Timing(dt=dt, n_sub=n_sub, n_steps=max(1, round(duration / control_dt)))
 
 
-def init_carry(controller: Controller, trajectory: Any, x0: State, key: Array) -> Carry:
-    """Initial loop state at t = 0."""
+def init_carry(controller: Controller, trajectory: Any, x0: State, key: Array, plant: Plant | None = None) -> Carry:
+    """Initial loop state at t = 0 (``plant`` is needed only when it has sensor faults, which keep a state)."""
     cstate = controller.init(x0, trajectory(jnp.asarray(0.0)))
+    sensor = plant.faults.sensors.init(x0) if plant is not None and plant.faults.sensors_on else None
     carry = Carry(
         k=jnp.asarray(0, dtype=jnp.int32),
         x=x0,
@@ -259,6 +321,7 @@ def init_carry(controller: Controller, trajectory: Any, x0: State, key: Array) -
         status=jnp.asarray(ExitStatus.RUNNING, dtype=jnp.int32),
         t_event=jnp.asarray(jnp.nan),
         key=key,
+        sensor=sensor,
     )
     # strong dtypes, so that a carry coming back from `advance` has the same type and nothing is recompiled
     return jax.tree_util.tree_map(lambda a: jnp.asarray(a, dtype=jnp.asarray(a).dtype), carry)
@@ -272,6 +335,9 @@ def control_period(
     t = carry.k * dt_c
     ref = trajectory(t)
     x_meas = plant.sensors.measure(carry.x, jax.random.fold_in(carry.key, carry.k))
+    sensor = carry.sensor
+    if plant.faults.sensors_on:
+        x_meas, sensor = plant.faults.sensors.apply(carry.k, t, x_meas, carry.sensor)
     cmd, cstate = controller.update(x_meas, ref, carry.cstate, dt_c)
 
     def body(j: Array, xc: tuple[State, Array]) -> tuple[State, Array]:
@@ -297,6 +363,7 @@ def control_period(
         status=status,
         t_event=t_event,
         key=carry.key,
+        sensor=keep(sensor, carry.sensor),
     )
     return new, record
 
@@ -337,7 +404,13 @@ def rollout(
 ) -> tuple[Carry, dict[str, Any] | None]:
     """The whole run as one pure function: ``(final carry, records)``. Batch it with ``jax.vmap``."""
     carry, records = advance(
-        init_carry(controller, trajectory, x0, key), controller, plant, trajectory, timing, timing.n_steps, record
+        init_carry(controller, trajectory, x0, key, plant),
+        controller,
+        plant,
+        trajectory,
+        timing,
+        timing.n_steps,
+        record,
     )
     return finished(carry), records
 
@@ -361,7 +434,7 @@ def run(
     Returns the final carry and the records as NumPy arrays (pytrees of arrays with a leading time axis),
     truncated to the periods actually simulated (up to and including the one where the run ended).
     """
-    carry = _init_jit(controller, trajectory, x0, jax.random.PRNGKey(seed))
+    carry = _init_jit(controller, trajectory, x0, jax.random.PRNGKey(seed), plant)
     chunk = max(1, min(timing.n_steps, round(chunk_seconds / timing.control_dt)))
     records = []
     done = 0
@@ -467,6 +540,6 @@ def rollout_metrics(
         mask = live & (t >= t0s) & (t < t1s)
         return (new, acc.add(mask, x.p - ref.p, e_att, sat)), None
 
-    init = (init_carry(controller, trajectory, x0, key), RunningMetrics.zeros(len(phases)))
+    init = (init_carry(controller, trajectory, x0, key, plant), RunningMetrics.zeros(len(phases)))
     (carry, acc), _ = jax.lax.scan(step, init, None, length=timing.n_steps)
     return finished(carry), acc.summary(timing.control_dt)

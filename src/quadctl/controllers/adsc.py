@@ -30,6 +30,7 @@ from quadctl.controllers.base import (
     Command,
     attitude_from_thrust,
     finish,
+    guard_inputs,
     hover_collective,
     safeguard_thrust_vector,
 )
@@ -269,6 +270,7 @@ class ADSC:
         _, _, omega_c = self._forcing_term(R_c, x.R, jnp.zeros(3))
         return replace(st, R_d=R_c, omega_d=omega_c)
 
+    @guard_inputs
     def update(self, x: State, ref: Reference, cstate: ADSCState, dt: float) -> tuple[Command, ADSCState]:
         """One control period: the paper's control law, then the adaptation laws with the applied input."""
         g, nom, st = self.gains, self.nominal, cstate

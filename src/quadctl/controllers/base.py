@@ -11,12 +11,24 @@ A controller is a small piece of pure math, in the manner of PX4's AttitudeContr
 ``update(x, ref, cstate, dt) -> (Command, cstate)`` has no I/O and no hidden globals: it is traced once by JAX and
 runs for one vehicle or, under ``vmap``, for a batch. Every controller ends with the shared mixer
 (:func:`quadctl.model.mix`) so that all of them meet the same rotor limits, and reports the applied input.
+
+Bad input (:func:`guard_inputs`, applied to the ``update`` of every quadctl controller): a NaN or inf in the
+state, or in a reference field the mode uses (position mode: p, v, a, ψ; attitude mode: R, ω), never reaches
+the rotors. PX4 treats a NaN setpoint as "not set" and falls back to a failsafe setpoint when a needed one is
+missing; here a missing needed input gives the *safe command*: the nominal hover collective with zero torque and a
+level commanded attitude, the controller state is returned unchanged, and ``internals["input_valid"]`` is 0.
+Reference fields the mode does not use are ignored (not set). The same fallback catches a non-finite rotor command
+from finite inputs (``internals["fallback"]`` is 1 whenever the safe command was sent).
 """
 
 from __future__ import annotations
 
-from typing import Any, ClassVar, Protocol, runtime_checkable
+import dataclasses
+import functools
+from collections.abc import Callable
+from typing import Any, ClassVar, Protocol, TypeVar, runtime_checkable
 
+import jax
 import jax.numpy as jnp
 from jax import Array
 
@@ -105,3 +117,91 @@ def finish(u: Array, R_c: Array, nominal: QuadrotorParams, internals: dict[str, 
 def attitude_error_angle(R: Array, R_c: Array) -> Array:
     """Geodesic attitude error angle [rad] between R and R_c."""
     return so3.geodesic_angle(R_c, R)
+
+
+# --------------------------------------------------------------------------------------------------------------
+# Input guard
+# --------------------------------------------------------------------------------------------------------------
+
+_Update = TypeVar("_Update", bound=Callable[..., tuple[Command, Any]])
+
+
+def _all_finite(*trees: Any) -> Array:
+    leaves = [leaf for tree in trees for leaf in jax.tree_util.tree_leaves(tree)]
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(leaf)) for leaf in leaves]))
+
+
+#: Reference fields a controller reads, by mode (``Reference.attitude_only``); the others are ignored.
+REFERENCE_FIELDS_USED = {False: ("p", "v", "a", "psi"), True: ("R", "omega")}
+
+
+def reference_used(ref: Reference) -> tuple[Array, ...]:
+    """The reference fields a controller reads in the reference's mode (:data:`REFERENCE_FIELDS_USED`)."""
+    return tuple(getattr(ref, name) for name in REFERENCE_FIELDS_USED[ref.attitude_only])
+
+
+def inputs_valid(x: State, ref: Reference) -> Array:
+    """True when every state entry and every used reference field (:func:`reference_used`) is finite."""
+    return _all_finite(x, reference_used(ref))
+
+
+def safe_command(nominal: QuadrotorParams, internals: dict[str, Array]) -> Command:
+    """Nominal hover collective u_v = m0 g / K_b0 with zero torque, level R_c = I, internals zeroed (same structure).
+
+    This is what the shared mixer makes of (u_v, 0, 0, 0), in closed form: every rotor at Ω_h = √(m0 g / 4K_b0),
+    clipped to the nominal limits.
+    """
+    w2 = jnp.clip(hover_collective(nominal) / 4.0, nominal.omega_min**2, nominal.omega_max**2)
+    u = jnp.stack([4.0 * w2, 0.0 * w2, 0.0 * w2, 0.0 * w2])
+    zeros = jax.tree_util.tree_map(jnp.zeros_like, internals)
+    return Command(omega_cmd=jnp.full(4, jnp.sqrt(w2)), u=u, R_c=jnp.eye(3), internals=zeros)
+
+
+def guard_inputs(update: _Update) -> _Update:
+    """Decorate a controller's ``update`` so that non-finite inputs give the safe command (module docstring).
+
+    Invalid inputs are replaced by a benign hover state and reference before the wrapped law runs, so it never
+    computes with a non-finite state or used reference field (and gradients stay finite); reference fields the mode
+    does not use are passed on untouched, as the law never reads them. The rotor command is then checked too, and
+    the command and next state are replaced by :func:`safe_command` and the unchanged state unless both inputs and
+    command are finite. Adds ``internals["input_valid"]`` and ``internals["fallback"]`` (1.0 / 0.0).
+
+    Cost: 5–7 % of the flops of a closed-loop control period (ADSC, Lee, PID). Only the rotor command is checked
+    on the way out; checking the logged internals or the next state as well would keep XLA from dropping unused
+    internals and fusing the state update (≈ 20–40 % more work per period).
+    """
+
+    @functools.wraps(update)
+    def guarded(self: Any, x: State, ref: Reference, cstate: Any, dt: float) -> tuple[Command, Any]:
+        nominal = self.nominal
+        valid = inputs_valid(x, ref)
+        benign_x = State(
+            p=jnp.zeros(3),
+            v=jnp.zeros(3),
+            R=jnp.eye(3),
+            omega=jnp.zeros(3),
+            Omega=jnp.full(4, model.hover_speed(nominal)),
+        )
+        benign_ref = {
+            "p": jnp.zeros(3),
+            "v": jnp.zeros(3),
+            "a": jnp.zeros(3),
+            "psi": jnp.zeros(()),
+            "R": jnp.eye(3),
+            "omega": jnp.zeros(3),
+        }
+        x_in = jax.tree_util.tree_map(lambda a, b: jnp.where(valid, a, b), x, benign_x)
+        used = REFERENCE_FIELDS_USED[ref.attitude_only]
+        ref_in = dataclasses.replace(ref, **{n: jnp.where(valid, getattr(ref, n), benign_ref[n]) for n in used})
+        cmd, new = update(self, x_in, ref_in, cstate, dt)
+        ok = valid & jnp.all(jnp.isfinite(cmd.omega_cmd))
+        safe = safe_command(nominal, cmd.internals)
+        pick = lambda a, b: jnp.where(ok, a, b)  # noqa: E731
+        cmd = jax.tree_util.tree_map(pick, cmd, safe)
+        new = jax.tree_util.tree_map(pick, new, cstate)
+        dtype = cmd.u.dtype
+        internals = {**cmd.internals, "input_valid": valid.astype(dtype), "fallback": (~ok).astype(dtype)}
+        return Command(omega_cmd=cmd.omega_cmd, u=cmd.u, R_c=cmd.R_c, internals=internals), new
+
+    guarded.unguarded = update  # type: ignore[attr-defined]
+    return guarded  # type: ignore[return-value]

@@ -11,6 +11,7 @@ from quadctl.controllers.base import (
     Command,
     attitude_from_thrust,
     finish,
+    guard_inputs,
     hover_collective,
     safeguard_thrust_vector,
 )
@@ -51,6 +52,7 @@ class HoverPD:
     def init(self, x: State, ref: Reference) -> Array:
         return jnp.zeros(())
 
+    @guard_inputs
     def update(self, x: State, ref: Reference, cstate: Array, dt: float) -> tuple[Command, Array]:
         g, nom = self.gains, self.nominal
         if ref.attitude_only:

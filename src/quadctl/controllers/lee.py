@@ -30,6 +30,7 @@ from quadctl.controllers.base import (
     Command,
     attitude_from_thrust,
     finish,
+    guard_inputs,
     hover_collective,
     safeguard_thrust_vector,
 )
@@ -190,6 +191,7 @@ class Lee:
         R_d, _ = self._desired(x, ref)
         return LeeState(R_d_prev=R_d, Omega_d=jnp.zeros(3))
 
+    @guard_inputs
     def update(self, x: State, ref: Reference, cstate: LeeState, dt: float) -> tuple[Command, LeeState]:
         g, nom = self.gains, self.nominal
         R_d, u_v = self._desired(x, ref)

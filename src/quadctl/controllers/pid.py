@@ -40,6 +40,7 @@ from quadctl.controllers.base import (
     Command,
     attitude_from_thrust,
     finish,
+    guard_inputs,
     hover_collective,
     safeguard_thrust_vector,
 )
@@ -337,6 +338,7 @@ class PID:
         e_att = euler_attitude_error(R, R_d)
         return euler_rates_to_body(so3.euler_zyx(R)) @ (g.K_att * e_att), e_att
 
+    @guard_inputs
     def update(self, x: State, ref: Reference, cstate: PIDState, dt: float) -> tuple[Command, PIDState]:
         g, nom, cs = self.gains, self.nominal, cstate
         a_f = (g.tau_D * cs.a_f + (x.v - cs.v_prev)) / (g.tau_D + dt)  # dirty derivative of v

@@ -48,7 +48,10 @@ def apply_gain_overrides(gains: Any, overrides: dict[str, Any], controller: str)
                 f"unknown gain; {type(gains).__name__} has: {', '.join(names)}",
             )
         old = np.asarray(getattr(gains, key))
-        new = np.asarray(value, dtype=float)
+        try:
+            new = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            raise ConfigError(f"{controller}.gains.{key}", value, "must be a number or a list of numbers") from None
         if new.shape != old.shape:
             if new.shape != ():
                 raise ConfigError(f"{controller}.gains.{key}", value, f"must have shape {old.shape} (or be a scalar)")

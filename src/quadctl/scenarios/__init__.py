@@ -31,6 +31,13 @@ File layout (every key is optional unless marked *required*; units in brackets; 
                      hover:    point [m]×3, psi [rad]
     [initial]        position [m] (the reference at t = 0), velocity [m/s], rotation_vector [rad] or
                      euler_deg [deg] (identity), omega [rad/s]
+    [[faults.rotors]]         rotors = [1..4, ...], t0 [s], loss (0..1), omega_max [rad/s], stuck (false),
+                              stuck_speed [rad/s] (omitted: the speed at t0)              — quadctl.faults
+    [faults.sensors]          bias_p [m]×3, bias_v [m/s]×3, bias_R_deg [deg]×3, delay_periods (0),
+                              rate_divider (1), stuck_t0 [s], stuck_channels (["p", "v", "R", "omega"])
+    [[faults.sensors.dropouts]] t0 [s], duration [s], channels (all)
+    [[faults.step_wind]]      t0 [s], velocity [m/s]×3
+    [faults.payload]          t0 [s], mass [kg] (< 0: released), position [m]×3 (body, from the centre)
 
 Beyond the field ranges, compiling checks that dt divides control_dt, that both inertias are symmetric
 positive definite and that the rotors can lift the *true* vehicle; principal moments that violate the
@@ -46,7 +53,7 @@ import tomllib
 import warnings
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -55,17 +62,20 @@ import jax.numpy as jnp
 import numpy as np
 
 from quadctl import model, sim, so3
-from quadctl.disturbances import Disturbances, Gusts, Impacts, TorqueDisturbance, Turbulence
+from quadctl.disturbances import Disturbances, Gusts, Impacts, StepWind, TorqueDisturbance, Turbulence
 from quadctl.errors import ConfigError
+from quadctl.faults import Faults, PayloadChange, RotorFaults, SensorFaults
 from quadctl.model import QuadrotorParams, State
 from quadctl.scenarios.schema import (
     AttitudeTrajectory,
     DisturbancesSection,
+    FaultsSection,
     GimbalSection,
     HoverTrajectory,
     MissionTrajectory,
     ScenarioError,
     ScenarioSpec,
+    SensorFaultsSection,
     SensorsSection,
     validate,
 )
@@ -266,11 +276,15 @@ def compile_scenario(spec: ScenarioSpec, source: Path | None = None) -> Scenario
         timing = sim.Timing.make(spec.duration, dt=spec.sim.dt, control_dt=spec.sim.control_dt)
     trajectory = _trajectory(spec)
     attitude_only = spec.kind == "attitude"
+    dist = replace(_disturbances(spec.disturbances, spec.duration), step_wind=_step_wind(spec.faults))
+    with _routed(name):
+        faults = _faults(spec.faults, true, dist, name)
     plant = sim.Plant(
         params=true,
-        dist=_disturbances(spec.disturbances, spec.duration),
-        sensors=_sensors(spec.sensors),
+        dist=dist,
+        sensors=_sensors(spec.sensors, spec.faults.sensors),
         gimbal=_gimbal(spec.gimbal),
+        faults=faults,
         attitude_only=attitude_only,
     )
     hover_speed = model.hover_speed(nominal if attitude_only else true)
@@ -369,14 +383,80 @@ def _gimbal(gb: GimbalSection | None) -> Gimbal | None:
     )
 
 
-def _sensors(s: SensorsSection) -> sim.Sensors:
+def _sensors(s: SensorsSection, f: SensorFaultsSection) -> sim.Sensors:
     return sim.Sensors.make(
         sigma_p=s.sigma_p,
         sigma_v=s.sigma_v,
         sigma_R=math.radians(s.sigma_R_deg),
         sigma_gyro=s.sigma_gyro,
         gyro_bias=s.gyro_bias,
+        bias_p=f.bias_p,
+        bias_v=f.bias_v,
+        bias_R=np.radians(f.bias_R_deg),
     )
+
+
+def _step_wind(f: FaultsSection) -> StepWind:
+    return StepWind.make([(w.t0, w.velocity) for w in f.step_wind]) if f.step_wind else StepWind.none()
+
+
+def _rotor_faults(f: FaultsSection, scenario: str) -> RotorFaults | None:
+    """Per-rotor arrays from the ``[[faults.rotors]]`` entries; each kind of fault at most once per rotor."""
+    if not f.rotors:
+        return None
+    inf = math.inf
+    arr = {
+        k: [v] * 4
+        for k, v in (
+            ("loss", 0.0),
+            ("t_loss", 0.0),
+            ("omega_max", inf),
+            ("t_limit", 0.0),
+            ("stuck", False),
+            ("stuck_speed", None),
+            ("t_stuck", 0.0),
+        )
+    }
+    owner: dict[tuple[str, int], int] = {}
+    for i, e in enumerate(f.rotors):
+        flags = (("loss", e.loss > 0), ("omega_max", e.omega_max is not None), ("stuck", e.stuck))
+        kinds = [k for k, on in flags if on]
+        for r in e.rotors:
+            for kind in kinds:
+                if (kind, r) in owner:
+                    raise ScenarioError(
+                        scenario,
+                        f"faults.rotors[{i}].{kind}",
+                        getattr(e, kind),
+                        f"rotor {r} already has this fault in faults.rotors[{owner[kind, r]}]",
+                    )
+                owner[kind, r] = i
+            j = r - 1
+            if e.loss > 0:
+                arr["loss"][j], arr["t_loss"][j] = e.loss, e.t0
+            if e.omega_max is not None:
+                arr["omega_max"][j], arr["t_limit"][j] = e.omega_max, e.t0
+            if e.stuck:
+                arr["stuck"][j], arr["stuck_speed"][j], arr["t_stuck"][j] = True, e.stuck_speed, e.t0
+    speeds = arr.pop("stuck_speed")
+    return RotorFaults.make(**arr, stuck_speed=None if all(s is None for s in speeds) else speeds)
+
+
+def _faults(f: FaultsSection, true: QuadrotorParams, dist: Disturbances, scenario: str) -> Faults:
+    sensors = None
+    sf = f.sensors
+    if sf.has_failures:
+        sensors = SensorFaults.make(
+            delay=sf.delay_periods,
+            rate_divider=sf.rate_divider,
+            dropouts=[(d.t0, d.duration, d.channels) for d in sf.dropouts],
+            stuck_t0=math.inf if sf.stuck_t0 is None else sf.stuck_t0,
+            stuck_channels=sf.stuck_channels,
+        )
+    payload = None
+    if f.payload is not None:
+        payload = PayloadChange.point_mass(true, f.payload.mass, f.payload.position, f.payload.t0, r_cm=dist.r_cm)
+    return Faults.make(rotors=_rotor_faults(f, scenario), payload=payload, sensors=sensors)
 
 
 def _trajectory(spec: ScenarioSpec) -> Trajectory:

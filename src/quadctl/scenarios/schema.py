@@ -19,10 +19,12 @@ from typing import Annotated, Any, Literal, Union, get_args, get_origin
 from pydantic import BaseModel, ConfigDict, Field, Strict, ValidationError, field_validator, model_validator
 
 from quadctl.errors import ConfigError
+from quadctl.faults import MAX_DELAY, MAX_RATE_DIVIDER
 
 __all__ = [
     "AttitudeTrajectory",
     "DisturbancesSection",
+    "FaultsSection",
     "HoverTrajectory",
     "InitialSection",
     "MissionTrajectory",
@@ -232,6 +234,97 @@ class SensorsSection(_Section):
 
 
 # ------------------------------------------------------------------------------------------------------------
+# [faults]
+# ------------------------------------------------------------------------------------------------------------
+
+Channel = Literal["p", "v", "R", "omega"]
+_Channels = Annotated[tuple[Channel, ...], Field(min_length=1, max_length=4)]
+_ALL_CHANNELS: tuple[Channel, ...] = ("p", "v", "R", "omega")
+
+
+class RotorFault(_Section):
+    """``[[faults.rotors]]``: from t0 [s], the listed rotors (1–4) lose ``loss`` of their thrust (0–1), cannot
+    exceed ``omega_max`` [rad/s], and/or are stuck (at ``stuck_speed`` [rad/s], or at their speed at t0)."""
+
+    rotors: Annotated[tuple[Annotated[int, Strict(), Field(ge=1, le=4)], ...], Field(min_length=1, max_length=4)]
+    t0: _NonNeg = _f(0.0, "s")
+    loss: _NonNeg = _f(0.0, "", le=1.0)
+    omega_max: _Pos | None = _f(None, "rad/s")
+    stuck: bool = False
+    stuck_speed: _NonNeg | None = _f(None, "rad/s")
+
+    @model_validator(mode="after")
+    def _consistent(self) -> RotorFault:
+        if len(set(self.rotors)) != len(self.rotors):
+            raise ValueError(f"rotors lists a rotor twice: {list(self.rotors)}")
+        if self.stuck_speed is not None and not self.stuck:
+            raise ValueError("stuck_speed needs stuck = true")
+        if self.loss == 0.0 and self.omega_max is None and not self.stuck:
+            raise ValueError("a rotor fault needs loss > 0, omega_max or stuck = true")
+        return self
+
+
+class SensorDropout(_Section):
+    """``[[faults.sensors.dropouts]]``: the channels hold their last value over [t0, t0 + duration) [s]."""
+
+    t0: _NonNeg = _f(..., "s")
+    duration: _Pos = _f(..., "s")
+    channels: _Channels = _ALL_CHANNELS
+
+
+class SensorFaultsSection(_Section):
+    """``[faults.sensors]``: constant biases of position [m], velocity [m/s] and attitude (rotation vector
+    [deg]; the gyro bias is ``[sensors] gyro_bias``), a delay [control periods], a lower rate (a new sample every
+    ``rate_divider`` periods), channels stuck from ``stuck_t0`` [s], and dropouts."""
+
+    bias_p: Vec3 = _f((0.0, 0.0, 0.0), "m")
+    bias_v: Vec3 = _f((0.0, 0.0, 0.0), "m/s")
+    bias_R_deg: Vec3 = _f((0.0, 0.0, 0.0), "deg")
+    delay_periods: Annotated[int, Strict()] = _f(0, "", ge=0, le=MAX_DELAY)
+    rate_divider: Annotated[int, Strict()] = _f(1, "", ge=1, le=MAX_RATE_DIVIDER)
+    stuck_t0: _NonNeg | None = _f(None, "s")
+    stuck_channels: _Channels = _ALL_CHANNELS
+    dropouts: tuple[SensorDropout, ...] = ()
+
+    @field_validator("bias_R_deg")
+    @classmethod
+    def _rotation(cls, v: tuple[float, float, float]) -> tuple[float, float, float]:
+        if sum(x * x for x in v) > 180.0**2:
+            raise ValueError("the attitude bias must be a rotation vector of at most 180 deg")
+        return v
+
+    @property
+    def has_failures(self) -> bool:
+        """Whether anything beyond the biases is set (delay, rate, stuck, dropouts)."""
+        return bool(self.delay_periods or self.rate_divider != 1 or self.stuck_t0 is not None or self.dropouts)
+
+
+class StepWindEntry(_Section):
+    """``[[faults.step_wind]]``: from t0 [s] the wind changes by ``velocity`` [m/s] (inertial frame)."""
+
+    t0: _NonNeg = _f(..., "s")
+    velocity: Vec3 = _f(..., "m/s")
+
+
+class PayloadSection(_Section):
+    """``[faults.payload]``: at t0 [s] a point mass [kg] is attached at ``position`` [m] (body axes, from the
+    geometric centre); a negative mass releases one (a delivered package)."""
+
+    t0: _NonNeg = _f(..., "s")
+    mass: _Num = _f(..., "kg")
+    position: Vec3 = _f((0.0, 0.0, 0.0), "m")
+
+
+class FaultsSection(_Section):
+    """``[faults]``: rotor, sensor, wind-step and payload faults (:mod:`quadctl.faults`; all off)."""
+
+    rotors: tuple[RotorFault, ...] = ()
+    sensors: SensorFaultsSection = SensorFaultsSection()
+    step_wind: tuple[StepWindEntry, ...] = ()
+    payload: PayloadSection | None = None
+
+
+# ------------------------------------------------------------------------------------------------------------
 # [trajectory] (one model per kind), [initial]
 # ------------------------------------------------------------------------------------------------------------
 
@@ -370,6 +463,7 @@ class ScenarioSpec(_Section):
     trajectory: TrajectorySpec
     initial: InitialSection = InitialSection()
     gimbal: GimbalSection | None = None
+    faults: FaultsSection = FaultsSection()
 
     @model_validator(mode="after")
     def _gimbal_needs_attitude(self) -> ScenarioSpec:
