@@ -316,3 +316,11 @@ def test_with_replaces_fields(paper_params: QuadrotorParams) -> None:
     q = paper_params.with_(omega_min=0.0, g=1.0)
     assert float(q.omega_min) == 0.0 and float(q.g) == 1.0
     assert float(paper_params.omega_min) == 10.0  # the original is unchanged (frozen)
+
+
+def test_mixer_reverse_mode_gradient_is_finite_at_zero_torque(paper_params: QuadrotorParams) -> None:
+    """At rest the roll/pitch demand is exactly zero; the unused branch of the scaling must not poison grad."""
+    u = jnp.array([4 * float(model.hover_speed(paper_params)) ** 2, 0.0, 0.0, 0.0])  # hover collective
+    g = jax.grad(lambda uu: jnp.sum(model.mix(uu, paper_params)[0]))(u)
+    assert np.all(np.isfinite(np.asarray(g)))
+    assert float(g[0]) > 0.0  # more collective, faster rotors

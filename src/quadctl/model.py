@@ -237,7 +237,7 @@ def mix(u: Array, p: QuadrotorParams) -> tuple[Array, Array]:
     d_rp = jnp.stack([-u[2] * b, u[1] * b, u[2] * b, -u[1] * b])
     d_y = u[3] / 4.0 * jnp.array([1.0, -1.0, 1.0, -1.0])
     span_rp = jnp.max(d_rp) - jnp.min(d_rp)
-    scale = jnp.where(span_rp > S, S / jnp.maximum(span_rp, 1e-300), 1.0)
+    scale = jnp.where(span_rp > S, S / jnp.where(span_rp > S, span_rp, 1.0), 1.0)  # safe in reverse mode
     d_rp = d_rp * scale
     da = d_rp[:, None] - d_rp[None, :]
     db = d_y[:, None] - d_y[None, :]
