@@ -11,7 +11,7 @@ import jax.numpy as jnp
 from jax import Array
 
 import quadctl  # noqa: F401  (enables float64 before any array is made)
-from quadctl import model, sim
+from quadctl import model, sim, trajectory
 from quadctl._jax import pytree_dataclass
 from quadctl.controllers.base import Command
 from quadctl.model import QuadrotorParams, State
@@ -44,8 +44,9 @@ class OpenLoop:
     @staticmethod
     def step(omega0: Any, omega1: Any, k_switch: int, nominal: QuadrotorParams) -> OpenLoop:
         f = lambda w: jnp.broadcast_to(jnp.asarray(w, dtype=float), (4,))  # noqa: E731
-        return OpenLoop(omega0=f(omega0), omega1=f(omega1), k_switch=jnp.asarray(k_switch), ramp=jnp.zeros(4),
-                        nominal=nominal)
+        return OpenLoop(
+            omega0=f(omega0), omega1=f(omega1), k_switch=jnp.asarray(k_switch), ramp=jnp.zeros(4), nominal=nominal
+        )
 
     def init(self, x: State, ref: Reference) -> Array:
         return jnp.asarray(0, dtype=jnp.int32)
@@ -58,11 +59,36 @@ class OpenLoop:
 
 def at_rest(p: QuadrotorParams, position: Any, Omega: Any = 0.0, R: Any = None) -> State:
     """State at rest at ``position`` with rotor speeds ``Omega`` [rad/s]."""
-    return State(p=jnp.asarray(position, dtype=float), v=jnp.zeros(3),
-                 R=jnp.eye(3) if R is None else jnp.asarray(R, dtype=float), omega=jnp.zeros(3),
-                 Omega=jnp.broadcast_to(jnp.asarray(Omega, dtype=float), (4,)))
+    return State(
+        p=jnp.asarray(position, dtype=float),
+        v=jnp.zeros(3),
+        R=jnp.eye(3) if R is None else jnp.asarray(R, dtype=float),
+        omega=jnp.zeros(3),
+        Omega=jnp.broadcast_to(jnp.asarray(Omega, dtype=float), (4,)),
+    )
 
 
 def healthy(status: Any) -> bool:
     """A run that ended without a failure (RUNNING or COMPLETED)."""
     return int(status) in (sim.ExitStatus.RUNNING, sim.ExitStatus.COMPLETED)
+
+
+def short_mission() -> trajectory.Mission:
+    """The paper's mission in 20 s: take-off to 2.5 m, one figure-8 loop (≈ 2.7 m/s peak), landing."""
+    f = lambda v: jnp.asarray(v, dtype=float)  # noqa: E731
+    return trajectory.Mission(
+        altitude=f(2.5),
+        t_takeoff=f(0.5),
+        v_takeoff=f(1.0),
+        t_path=f(4.0),
+        t_path_end=f(16.0),
+        loops=f(1.0),
+        A_x=f(3.0),
+        A_y=f(1.5),
+        t_landing=f(17.0),
+        v_landing=f(1.0),
+        blend=f(0.5),
+        path_blend=f(2.0),
+        psi=f(0.0),
+        duration=20.0,
+    )

@@ -6,6 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from support import short_mission
 
 from quadctl import sim, so3, trajectory
 from quadctl.controllers.base import hover_collective
@@ -301,27 +302,6 @@ def test_jit_vmap_and_grad(attitude: str, gains: PIDGains, params: QuadrotorPara
 
 
 # ------------------------------------------------------------------ closed loop on the ideal paper plant
-
-
-def short_mission() -> trajectory.Mission:
-    """The paper's mission in 20 s: take-off to 2.5 m, one figure-8 loop (≈ 2.7 m/s peak), landing."""
-    f = lambda v: jnp.asarray(v, dtype=float)  # noqa: E731
-    return trajectory.Mission(
-        altitude=f(2.5),
-        t_takeoff=f(0.5),
-        v_takeoff=f(1.0),
-        t_path=f(4.0),
-        t_path_end=f(16.0),
-        loops=f(1.0),
-        A_x=f(3.0),
-        A_y=f(1.5),
-        t_landing=f(17.0),
-        v_landing=f(1.0),
-        blend=f(0.5),
-        path_blend=f(2.0),
-        psi=f(0.0),
-        duration=20.0,
-    )
 
 
 def settle_time(t: np.ndarray, err: np.ndarray, tol: float) -> float:
