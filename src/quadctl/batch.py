@@ -51,18 +51,6 @@ class BatchResult:
     metrics: dict[str, np.ndarray]
 
 
-def _one(
-    controller: Controller,
-    plant: sim.Plant,
-    trajectory: Any,
-    x0: State,
-    key: jax.Array,
-    timing: sim.Timing,
-    phases: tuple[tuple[float, float], ...],
-) -> tuple[sim.Carry, dict[str, jax.Array]]:
-    return sim.rollout_metrics(controller, plant, trajectory, x0, key, timing, phases)
-
-
 @partial(jax.jit, static_argnames=("timing", "phases"))
 def _batched(
     controllers: Controller,
@@ -73,7 +61,7 @@ def _batched(
     timing: sim.Timing,
     phases: tuple[tuple[float, float], ...],
 ) -> tuple[sim.Carry, dict[str, jax.Array]]:
-    f = jax.vmap(_one, in_axes=(0, 0, None, 0, 0, None, None))
+    f = jax.vmap(sim.rollout_metrics, in_axes=(0, 0, None, 0, 0, None, None))
     return f(controllers, plants, trajectory, x0s, keys, timing, phases)
 
 

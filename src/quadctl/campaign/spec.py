@@ -163,21 +163,28 @@ class Fixed(_Section):
         return float(self.value)
 
 
-class Uniform(_Section):
-    """Uniform on [low, high)."""
+class _Interval(_Section):
+    """A distribution on [low, high) with high > low (shared by :class:`Uniform` and :class:`LogUniform`)."""
 
-    dist: Literal["uniform"]
-    low: _Num
-    high: _Num
+    low: float
+    high: float
 
     @model_validator(mode="after")
-    def _ordered(self) -> Uniform:
+    def _ordered(self) -> _Interval:
         if not self.high > self.low:
             raise ValueError(f"high = {self.high!r}: must be > low = {self.low!r}")
         return self
 
     def support(self) -> tuple[float, float]:
         return self.low, self.high
+
+
+class Uniform(_Interval):
+    """Uniform on [low, high)."""
+
+    dist: Literal["uniform"]
+    low: _Num
+    high: _Num
 
     def draw(self, rng: np.random.Generator) -> float:
         return float(rng.uniform(self.low, self.high))
@@ -213,21 +220,12 @@ class Normal(_Section):
         return float(min(max(x, lo), hi))
 
 
-class LogUniform(_Section):
+class LogUniform(_Interval):
     """log-uniform on [low, high): exp(U(log low, log high)); low > 0."""
 
     dist: Literal["loguniform"]
     low: Annotated[float, Strict(), Field(gt=0, allow_inf_nan=False)]
     high: _Num
-
-    @model_validator(mode="after")
-    def _ordered(self) -> LogUniform:
-        if not self.high > self.low:
-            raise ValueError(f"high = {self.high!r}: must be > low = {self.low!r}")
-        return self
-
-    def support(self) -> tuple[float, float]:
-        return self.low, self.high
 
     def draw(self, rng: np.random.Generator) -> float:
         return float(math.exp(rng.uniform(math.log(self.low), math.log(self.high))))
