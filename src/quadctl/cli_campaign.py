@@ -1,7 +1,8 @@
 """The ``campaign``, ``roa`` and ``tune`` sub-commands of ``quadctl`` (registered by :func:`register`).
 
 Exit codes follow :mod:`quadctl.cli`: 0 success, 1 work done but something did not hold (a re-run that differs
-from its campaign row), 2 invalid input (raised as :class:`~quadctl.errors.ConfigError`).
+from its campaign row, chunks of a campaign that failed on Dask: the rest is saved, ``--resume`` continues), 2 invalid
+input (raised as :class:`~quadctl.errors.ConfigError`).
 """
 
 from __future__ import annotations
@@ -9,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 import tomllib
 from pathlib import Path
 from typing import Any, TextIO
@@ -185,6 +187,7 @@ def _show(v: Any) -> str:
 def cmd_campaign(args: argparse.Namespace, out: TextIO) -> int:
     """``quadctl campaign``: run/resume, then summarise; or ``--rerun`` one sample."""
     from quadctl.campaign import (
+        CampaignIncompleteError,
         compare_rows,
         load_campaign,
         read_results,
@@ -222,15 +225,19 @@ def cmd_campaign(args: argparse.Namespace, out: TextIO) -> int:
         print(f"matches the campaign row in {dest} bit for bit", file=out)
         return EXIT_OK
     scheduler = _scheduler(args.scheduler)
-    run = run_campaign(
-        campaign,
-        dest,
-        scheduler=scheduler,
-        workers=args.workers,
-        processes=args.processes,
-        resume=args.resume,
-        progress=not args.no_progress,
-    )
+    try:
+        run = run_campaign(
+            campaign,
+            dest,
+            scheduler=scheduler,
+            workers=args.workers,
+            processes=args.processes,
+            resume=args.resume,
+            progress=not args.no_progress,
+        )
+    except CampaignIncompleteError as exc:  # the finished chunks are saved; --resume flies the rest
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_MISMATCH
     print(
         f"{run.samples_run} samples flown now ({run.chunks_written} chunks, {run.chunks_skipped} already done) in "
         f"{run.wall_s:.1f} s: {run.samples_per_s:.2f} samples/s, {run.steps_per_s / 1e3:.0f} k vehicle-steps/s",

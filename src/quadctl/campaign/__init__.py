@@ -12,6 +12,7 @@ See ``docs/campaigns.md`` and :mod:`quadctl.campaign.spec` for the file layout.
 """
 
 from quadctl.campaign.runner import (
+    CampaignIncompleteError,
     CampaignRun,
     compare_rows,
     read_results,
@@ -34,6 +35,7 @@ __all__ = [
     "PARAMETERS",
     "Campaign",
     "CampaignError",
+    "CampaignIncompleteError",
     "CampaignRun",
     "CampaignSpec",
     "CampaignSummary",

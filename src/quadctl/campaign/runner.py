@@ -15,6 +15,12 @@ place, so a file that exists is complete. ``OUT/campaign.json`` records the camp
 ``resume=True`` checks the fingerprint, skips every chunk whose file exists and runs the rest, so an interrupted
 campaign (Ctrl-C, a killed worker or client) loses no finished chunk and duplicates no sample.
 
+Failures on Dask: a worker that dies (killed, out of memory) loses the chunks it was flying; the scheduler runs them
+again on the other workers (up to ``distributed.scheduler.allowed-failures`` deaths per chunk). A chunk's future is
+released as soon as its file is written, so a later death does not make Dask recompute finished chunks. A chunk that
+still fails (``KilledWorker``, or an exception raised twice: ``retries=1``) does not stop the others: every chunk
+that completes is written, then :class:`CampaignIncompleteError` names the failed chunks; ``resume=True`` flies them.
+
 Reproducibility: a sample's row depends only on the campaign (its fingerprint), the sample index, the compiled
 program (fixed by ``chunk_size`` and ``devices_per_task``) and the sample's lane in its chunk (``index %
 chunk_size``: lanes after XLA's vector loop can round differently); :func:`rerun_sample` re-runs one sample alone
@@ -46,6 +52,7 @@ from quadctl.sim import ExitStatus
 
 __all__ = [
     "METRICS",
+    "CampaignIncompleteError",
     "CampaignRun",
     "compare_rows",
     "read_results",
@@ -273,6 +280,22 @@ class CampaignRun:
     steps_per_s: float
 
 
+class CampaignIncompleteError(RuntimeError):
+    """Some chunks of a Dask run failed (a worker died too often, or the task raised); every other chunk is written.
+
+    ``failed`` lists ``(label, chunk, error)``; ``run`` is what the call did. Continue with ``resume=True``.
+    """
+
+    def __init__(self, out: Path, failed: list[tuple[str, int, BaseException]], run: CampaignRun) -> None:
+        self.out, self.failed, self.run = out, failed, run
+        label, k, exc = failed[0]
+        super().__init__(
+            f"{len(failed)} chunk(s) of the campaign in {out} failed ({label}-{k:06d}: {type(exc).__name__}: {exc}"
+            f"{', …' if len(failed) > 1 else ''}); the {run.chunks_written} chunk(s) that completed are saved, "
+            "continue with --resume (resume=True) to fly the rest"
+        )
+
+
 def _client(scheduler: str | None, workers: int | None, processes: bool, devices_per_task: int) -> tuple[Any, Any]:
     from distributed import Client, LocalCluster
 
@@ -320,6 +343,8 @@ def run_campaign(
     n_steps = campaign.scenario.timing.n_steps
     t0 = time.perf_counter()
     run = 0
+    written = 0
+    failed: list[tuple[str, int, BaseException]] = []
     with tqdm(
         total=total,
         initial=already,
@@ -331,8 +356,9 @@ def run_campaign(
     ) as bar:
 
         def finish(label: str, k: int, rows: dict[str, Any]) -> None:
-            nonlocal run
+            nonlocal run, written
             path = _write_chunk(out, label, k, rows)
+            written += 1
             run += sizes[k]
             bar.update(sizes[k])
             elapsed = max(time.perf_counter() - t0, 1e-9)
@@ -355,8 +381,13 @@ def run_campaign(
                     fut = client.submit(_chunk_task, plan, label, k, key=f"chunk-{tag}-{label}-{k}", retries=1)
                     futures[fut] = (label, k)
                 for fut in as_completed(list(futures)):
-                    label, k = futures[fut]
-                    finish(label, k, fut.result())
+                    label, k = futures.pop(fut)  # released once written: a later worker death does not recompute it
+                    try:
+                        rows = fut.result()
+                    except Exception as exc:  # KilledWorker, a task error after its retry, a cancelled future
+                        failed.append((label, k, exc))
+                        continue
+                    finish(label, k, rows)
             finally:
                 for fut in futures:
                     fut.cancel()
@@ -366,15 +397,18 @@ def run_campaign(
                     with contextlib.suppress(Exception):
                         cluster.close()
     wall = time.perf_counter() - t0
-    return CampaignRun(
+    result = CampaignRun(
         out=out,
-        chunks_written=len(todo),
+        chunks_written=written,
         chunks_skipped=len(done),
         samples_run=run,
         wall_s=wall,
         samples_per_s=run / wall if wall > 0 else 0.0,
         steps_per_s=run * n_steps / wall if wall > 0 else 0.0,
     )
+    if failed:
+        raise CampaignIncompleteError(out, failed, result)
+    return result
 
 
 def read_results(out: str | Path) -> Any:
