@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from quadctl.cli import EXIT_ERROR, main
@@ -125,3 +126,121 @@ def test_python_dash_m() -> None:
         check=False,
     )
     assert proc.returncode == 0 and proc.stdout.startswith("quadctl ")
+
+
+# ------------------------------------------------------------------------------------------------------------
+# --gains
+# ------------------------------------------------------------------------------------------------------------
+
+
+def _no_work(*args: object, **kwargs: object) -> None:
+    raise AssertionError("a simulation started before the gains file was checked")
+
+
+def test_simulate_flies_the_gains_of_the_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    import hashlib
+
+    from quadctl.experiments import simulate
+    from quadctl.tune import write_gains
+
+    gains = {"k_R": [0.5, 0.5, 0.8], "k_Omega": [0.1, 0.1, 0.6]}  # about twice the matched Lee gains
+    path = write_gains(tmp_path / "lee.toml", gains, controller="lee", method="optuna-tpe")
+    args = ["simulate", "paper-table4", "-c", "lee", "--duration", "0.6", "--no-progress", "-o", str(tmp_path)]
+    assert main([*args, "--gains", str(path)]) == 0
+    out = capsys.readouterr().out
+    sha = hashlib.sha256(path.read_bytes()).hexdigest()
+    assert f"gains {path} (sha256 {sha}): k_R, k_Omega" in out
+    tuned = load(tmp_path / "paper-table4-lee.npz")
+    assert np.array_equal(tuned.R, simulate("paper-table4", "lee", duration=0.6, overrides=gains).R)
+    default = simulate("paper-table4", "lee", duration=0.6)
+    assert not np.allclose(tuned.R, default.R)  # the file's gains were flown, not the defaults
+
+
+def test_simulate_refuses_gains_written_for_another_controller(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from quadctl import experiments
+    from quadctl.tune import write_gains
+
+    monkeypatch.setattr(experiments, "simulate", _no_work)
+    path = write_gains(tmp_path / "lee-tuned.toml", {"k_R": [0.5, 0.5, 0.8]}, controller="lee")
+    assert main(["simulate", "paper-table4", "-c", "adsc", "--gains", str(path)]) == EXIT_ERROR
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: {path}: controller = 'lee': ") and "Traceback" not in err
+    assert "written for controller 'lee', not for 'adsc'" in err
+
+
+@pytest.mark.parametrize(
+    ("controller", "text", "message"),
+    [
+        ("lee", None, "file not found"),
+        ("lee", "[gains\nk_R = 1", "invalid TOML"),
+        ("lee", "controller = 'lee'\n", r"needs a non-empty [gains] table"),
+        ("lee", "[gains]\nk_Rx = 1.0\n", "gains.k_Rx = 1.0: unknown gain of lee; LeeGains has: k_x, k_v, k_R"),
+        ("lee", "[gains]\nk_R = [1.0, 2.0]\n", "gains.k_R = [1.0, 2.0]: must have shape (3,) (or be a scalar)"),
+        ("lee", "[gains]\nk_R = [1.0, -2.0, 1.0]\n", "gains.k_R = [1.0, -2.0, 1.0]: must be in (0, ∞) for lee"),
+        ("lee", "[gains]\ntau_Omega_d = 0.0\n", "gains.tau_Omega_d = 0.0: must be in (0, ∞)"),
+        ("pid", "[gains]\nyaw_weight = 1.5\n", "gains.yaw_weight = 1.5: must be in (0, 1] for pid"),
+        ("pid", "[gains]\nK_Iv = -1.0\n", "gains.K_Iv = -1.0: must be in [0, ∞) for pid"),
+        ("lee", "[gains]\nk_R = 'stiff'\n", "gains.k_R = 'stiff': must be a number or a list of numbers"),
+    ],
+)
+def test_simulate_bad_gains_files_exit_2_before_any_work(
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+    controller: str,
+    text: str | None,
+    message: str,
+) -> None:
+    from quadctl import experiments
+
+    monkeypatch.setattr(experiments, "simulate", _no_work)
+    path = tmp_path / "g.toml"
+    if text is not None:
+        path.write_text(text)
+    assert main(["simulate", "paper-table4", "-c", controller, "--gains", str(path)]) == EXIT_ERROR
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and str(path) in err and "Traceback" not in err
+    assert message in err
+
+
+@pytest.mark.parametrize(
+    ("files", "message"),
+    [
+        ({"a.toml": "[gains]\nK_R = [9.0, 9.0, 5.0]\n"}, "a.toml: controller = None: missing: the file must say"),
+        ({"a.toml": "controller = 'hover'\n[gains]\nk_x = 1.0\n"}, "is flown by none of the experiments run"),
+        ({"a.toml": "controller = 'nope'\n[gains]\nk_x = 1.0\n"}, "controller = 'nope': unknown controller"),
+        ({"a.toml": "controller = 'adsc'\n[gains]\nK_R = 0.0\n"}, "a.toml: gains.K_R = 0.0: must be in (0, ∞)"),
+        (
+            {
+                "a.toml": "controller = 'lee'\n[gains]\nk_R = 0.3\n",
+                "b.toml": "controller = 'lee'\n[gains]\nk_v = 4.0\n",
+            },
+            "b.toml: controller = 'lee': a second gains file for it (the first: ",
+        ),
+        ({"a.toml": "controller = 'adsc'\n[gains]\nK_R = 8.0\n", "b.toml": None}, "b.toml': file not found"),
+    ],
+)
+def test_reproduce_bad_gains_files_exit_2_before_any_work(
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+    files: dict[str, str | None],
+    message: str,
+) -> None:
+    from quadctl.experiments import report, table4
+
+    for name in ("run_mission", "run_testbed", "RunBar"):
+        monkeypatch.setattr(report, name, _no_work)
+    monkeypatch.setattr(table4, "run_table4", _no_work)
+    args = ["reproduce", "--quick", "--out", str(tmp_path / "out"), "--no-progress"]
+    for name, text in files.items():
+        if text is not None:
+            (tmp_path / name).write_text(text)
+        args += ["--gains", str(tmp_path / name)]
+    assert main(args) == EXIT_ERROR
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and "Traceback" not in err
+    assert message in err
+    assert not (tmp_path / "out").exists()

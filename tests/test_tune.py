@@ -154,3 +154,19 @@ def test_simulated_cost_terms(problem) -> None:
     assert problem.steps_per_evaluation == 2 * 100
     wild = problem.terms(np.full(len(problem.space), -math.log(4)))  # every gain at a quarter
     assert wild["cost"] != t0["cost"]
+
+
+def test_every_registered_controllers_own_gains_pass_the_gains_file_check(paper_params) -> None:
+    import dataclasses
+
+    from quadctl.controllers.registry import CONTROLLERS
+    from quadctl.tune import check_gains, gain_range
+
+    for name in CONTROLLERS:
+        g = make_controller(name, paper_params).gains
+        table = {f.name: np.asarray(getattr(g, f.name)).tolist() for f in dataclasses.fields(g)}
+        assert check_gains(name, table) == table
+    assert str(gain_range("K_R")) == "(0, ∞)" and str(gain_range("K_Iv")) == "[0, ∞)"
+    assert str(gain_range("yaw_weight")) == "(0, 1]" and gain_range("centres").holds([-3.0, 3.0])
+    with pytest.raises(ConfigError, match=r"g\.toml: gains\.K_Iv = -0\.5: must be in \[0, ∞\) for pid"):
+        check_gains("pid", {"K_Iv": -0.5}, "g.toml")

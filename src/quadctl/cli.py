@@ -29,7 +29,9 @@ examples:
   quadctl simulate hover --controller hover           a 10 s hover on the exact plant
   quadctl simulate paper-mission --out out/           the paper's mission, saved as out/paper-mission-NAME.npz
   quadctl simulate my-scenario.toml --duration 5      your own scenario file, first 5 s only
+  quadctl simulate paper-table4 -c lee --gains lee.toml   fly gains written by 'quadctl tune'
   quadctl reproduce --out report/                     the paper's three experiments: report/report.html
+  quadctl reproduce --gains adsc.toml --gains lee.toml   the same with tuned gains for those controllers
 
 Scenario files are TOML; see the shipped ones (quadctl scenarios) and the docstring of quadctl.scenarios for
 every key, its unit and its default. Results are NPZ files readable with quadctl.results.load().
@@ -88,14 +90,19 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="DIR",
         help="save the result as DIR/<scenario>-<controller>.npz (directory created if needed)",
     )
-    p.add_argument(
-        "--seed", type=int, metavar="N", help="sensor-noise seed (default: the scenario's [sim] seed)"
-    )
+    p.add_argument("--seed", type=int, metavar="N", help="sensor-noise seed (default: the scenario's [sim] seed)")
     p.add_argument(
         "--duration",
         type=float,
         metavar="S",
         help="simulated time in seconds (default: the scenario's duration)",
+    )
+    p.add_argument(
+        "--gains",
+        type=Path,
+        metavar="FILE",
+        help="fly --controller with the gains of this TOML file (written by 'quadctl tune'; a file written for "
+        "another controller is refused)",
     )
     p.add_argument("--no-progress", action="store_true", help="never show the progress bar")
     p.set_defaults(func=cmd_simulate)
@@ -128,6 +135,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, metavar="N", help="sensor-noise seed (default: %(default)s)")
     p.add_argument("--only", choices=EXPERIMENTS, help="run one experiment only")
     p.add_argument("--quick", action="store_true", help="shorten every run (smoke tests; not the paper's numbers)")
+    p.add_argument(
+        "--gains",
+        type=Path,
+        action="append",
+        default=[],
+        metavar="FILE",
+        help="a gains TOML file (written by 'quadctl tune'; it names its controller) laid over that controller "
+        "wherever it is flown; repeat for other controllers; listed in the report with its contents and SHA-256",
+    )
     p.add_argument("--no-progress", action="store_true", help="never show the progress bar")
     p.set_defaults(func=cmd_reproduce)
 
@@ -140,18 +156,31 @@ def build_parser() -> argparse.ArgumentParser:
 def cmd_simulate(args: argparse.Namespace, out: TextIO) -> int:
     """``quadctl simulate``: one run, its table and status; saved with ``--out``."""
     from quadctl.experiments import result_path, simulate
+    from quadctl.experiments.common import GainsFile
     from quadctl.results import summary_table
     from quadctl.scenarios import load_scenario
     from quadctl.sim import ExitStatus
+    from quadctl.tune import read_controller_gains
 
     sc = load_scenario(args.scenario)
+    overrides = None
+    if args.gains is not None:  # checked for this controller before anything runs
+        overrides, _ = read_controller_gains(args.gains, args.controller, sc.nominal)
+        sha = GainsFile.sha256_of(args.gains)
     result = simulate(
-        sc, args.controller, seed=args.seed, duration=args.duration, progress=not args.no_progress
+        sc,
+        args.controller,
+        seed=args.seed,
+        duration=args.duration,
+        overrides=overrides,
+        progress=not args.no_progress,
     )
     print(
         f"scenario {result.scenario} ({sc.kind}), controller {result.controller}, seed {result.seed}",
         file=out,
     )
+    if args.gains is not None:
+        print(f"gains {args.gains} (sha256 {sha}): {', '.join(overrides or {})}", file=out)
     print(summary_table([result]), file=out)
     print(f"status: {result.message}", file=out)
     if args.out is not None:
@@ -179,7 +208,9 @@ def cmd_reproduce(args: argparse.Namespace, out: TextIO) -> int:
     """``quadctl reproduce``: the paper's experiments, their tables on stdout and the report in ``--out``."""
     from quadctl.experiments.report import reproduce, summary_text
 
-    rep = reproduce(args.out, seed=args.seed, only=args.only, quick=args.quick, progress=not args.no_progress)
+    rep = reproduce(
+        args.out, seed=args.seed, only=args.only, quick=args.quick, progress=not args.no_progress, gains=args.gains
+    )
     print(summary_text(rep), file=out)
     print(f"\nwrote {len(rep.files)} files to {rep.out} (report: {rep.report}) in {rep.wall_s:.0f} s", file=out)
     return EXIT_OK if rep.completed else EXIT_NOT_COMPLETED

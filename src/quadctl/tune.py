@@ -55,10 +55,14 @@ __all__ = [
     "TUNABLE",
     "CostWeights",
     "GainParam",
+    "GainRange",
     "TuneProblem",
     "TuneResult",
+    "check_gains",
+    "gain_range",
     "gain_space",
     "load_gains",
+    "read_controller_gains",
     "read_gains_file",
     "rollout_cost",
     "tune",
@@ -122,6 +126,133 @@ def read_gains_file(path: str | Path) -> tuple[dict[str, Any], dict[str, Any]]:
 def load_gains(path: str | Path) -> dict[str, Any]:
     """The ``[gains]`` table of a gains TOML file, ready for ``make_controller(name, nominal, overrides=...)``."""
     return read_gains_file(path)[0]
+
+
+@dataclass(frozen=True)
+class GainRange:
+    """The allowed values of one gain field: the interval from ``low`` to ``high`` (``low_open``: ``low`` itself
+    excluded; ``high`` is always included unless it is infinite)."""
+
+    low: float
+    high: float
+    low_open: bool
+
+    def holds(self, values: Any) -> bool:
+        v = np.asarray(values, dtype=float)
+        above = v > self.low if self.low_open else v >= self.low
+        return bool(np.all(above & (v <= self.high)))
+
+    def __str__(self) -> str:
+        lo = "−∞" if math.isinf(self.low) else f"{self.low:g}"
+        hi = "∞)" if math.isinf(self.high) else f"{self.high:g}]"
+        return f"{'(' if self.low_open else '['}{lo}, {hi}"
+
+
+#: Gain fields that are fractions: (0, 1].
+FRACTION_GAINS = frozenset({"yaw_weight", "kappa"})
+#: Gain fields that take any finite value (the RBF centres on the normalised input).
+UNBOUNDED_GAINS = frozenset({"centres"})
+#: Gain fields that must be > 0 (besides the time constants ``tau*``): the proportional and damping gains that
+#: close each loop, the norm bounds, width and input normalisations of the RBF networks and the bounds of ρ̂.
+POSITIVE_GAINS = frozenset(
+    {
+        *("Lambda_p", "K_p", "K_R", "K_omega"),  # ADSCGains
+        *("k_x", "k_v", "k_R", "k_Omega", "k_w"),  # LeeGains, HoverGains
+        *("K_pos", "K_vel", "K_att", "K_r"),  # PIDGains
+        *("W_max_v", "W_max_omega", "width", "s_ref_v", "s_ref_omega", "rho_min", "rho_max"),
+    }
+)
+
+
+def gain_range(field: str) -> GainRange:
+    """The range a gains file may give the gain ``field``.
+
+    Fractions (:data:`FRACTION_GAINS`) are in (0, 1]; the RBF centres may be any finite number; the time constants
+    (``tau*``) and :data:`POSITIVE_GAINS` are > 0; every other gain (integral and derivative gains, learning rates,
+    leakages, clamps: 0 turns the term off) is ≥ 0.
+    """
+    if field in FRACTION_GAINS:
+        return GainRange(0.0, 1.0, True)
+    if field in UNBOUNDED_GAINS:
+        return GainRange(-math.inf, math.inf, False)
+    if field.startswith("tau") or field in POSITIVE_GAINS:
+        return GainRange(0.0, math.inf, True)
+    return GainRange(0.0, math.inf, False)
+
+
+def _shape_nominal() -> Any:
+    """Nominal parameters to build a controller's default gains from when only their shapes matter."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*triangle inequality", category=UserWarning)
+        return model.QuadrotorParams.paper()
+
+
+def check_gains(
+    controller: str, gains: dict[str, Any], source: str | Path = "gains", nominal: Any = None
+) -> dict[str, Any]:
+    """Check a ``[gains]`` table against the gains of the registered ``controller`` before anything runs.
+
+    Every key must be a field of the controller's gains class, every value a scalar or of the field's shape, and
+    within :func:`gain_range`. Raises :class:`ConfigError` naming ``source`` (the file), the field, the value and
+    what is allowed; returns ``gains`` unchanged.
+    """
+    from quadctl.controllers.registry import apply_gain_overrides, make_controller
+
+    base = make_controller(controller, nominal if nominal is not None else _shape_nominal()).gains
+    cls = type(base).__name__
+    names = [f.name for f in dataclasses.fields(base)]
+    for key, value in gains.items():
+        where = f"{source}: gains.{key}"
+        if key not in names:
+            raise ConfigError(where, value, f"unknown gain of {controller}; {cls} has: {', '.join(names)}")
+        shape = np.shape(getattr(base, key))
+        if np.shape(value) not in ((), shape):
+            raise ConfigError(where, value, f"must have shape {shape} (or be a scalar) for {controller}")
+        allowed = gain_range(key)
+        if not allowed.holds(value):
+            raise ConfigError(where, value, f"must be in {allowed} for {controller} ({cls}.{key})")
+    apply_gain_overrides(base, gains, controller)
+    return gains
+
+
+def read_controller_gains(
+    path: str | Path, controller: str | None, nominal: Any = None, require_controller: bool = False
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``(gains, metadata)`` of a gains file checked for ``controller`` (every error names the file).
+
+    The file's ``controller = NAME`` (written by :func:`tune`) must be ``controller``: gains tuned for one
+    controller are refused for another. ``require_controller``: a file without that key is refused too (where the
+    file itself must say which controller it is for). ``controller=None``: the gains are for the controller the
+    file names (which it then must). The gains are checked by :func:`check_gains`.
+    """
+    try:
+        gains, meta = read_gains_file(path)
+    except ConfigError as exc:
+        if exc.field.startswith("gains."):
+            raise ConfigError(f"{path}: {exc.field}", exc.value, exc.allowed) from None
+        raise
+    owner = meta.get("controller")
+    if owner is None:
+        if require_controller or controller is None:
+            raise ConfigError(
+                f"{path}: controller",
+                None,
+                "missing: the file must say which controller its gains are for "
+                '(e.g. controller = "adsc", as quadctl tune writes it)',
+            )
+    elif not isinstance(owner, str):
+        raise ConfigError(f"{path}: controller", owner, "must be the name of a registered controller")
+    elif controller is not None and owner != controller:
+        raise ConfigError(
+            f"{path}: controller",
+            owner,
+            f"this gains file was written for controller {owner!r}, not for {controller!r}; fly {owner!r} with "
+            f"it or tune {controller!r}",
+        )
+    name = controller if controller is not None else owner
+    return check_gains(name, gains, path, nominal), meta
 
 
 def _toml_value(v: Any) -> str:

@@ -86,6 +86,7 @@ def test_report_contents(quick_report: Reproduction) -> None:
         assert f"<td>{versions[pkg]}</td>" in text
     assert f"quadctl {quadctl.__version__}, seed 0" in text
     assert "Quick mode" in text
+    assert "<h2>Gains files</h2><p>None (no <code>--gains</code>)" in text  # the defaults, and the report says so
 
 
 def test_csv_tables(quick_report: Reproduction) -> None:
@@ -164,3 +165,39 @@ def test_cli_reproduce_help(capsys: pytest.CaptureFixture[str]) -> None:
     out = capsys.readouterr().out
     for opt in ("--out", "--seed", "--only", "--quick", "./quadctl-"):
         assert opt in out
+
+
+def test_cli_reproduce_with_gains_files(
+    quick_report: Reproduction, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``--gains`` files override their controllers wherever they fly, and the report shows which files (path,
+    SHA-256, contents) so a reader sees the run was not on the defaults."""
+    import hashlib
+    import html
+
+    from quadctl.tune import write_gains
+
+    adsc = write_gains(tmp_path / "adsc-gains.toml", {"K_R": [12.0, 12.0, 5.0]}, controller="adsc", method="hand")
+    lee = write_gains(tmp_path / "lee-gains.toml", {"k_R": [0.3, 0.3, 0.5]}, controller="lee")
+    out = tmp_path / "rep"
+    args = ["reproduce", "--quick", "--only", "testbed", "--out", str(out), "--no-progress"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        assert main([*args, "--gains", str(adsc), "--gains", str(lee)]) == 0
+    printed = capsys.readouterr().out
+    text = (out / "report.html").read_text(encoding="utf-8")
+    assert "<b>These runs are not on the registry's gains.</b>" in text
+    assert f"--gains {adsc} --gains {lee}</code>" in text  # the command that made the report
+    for path in (adsc, lee):
+        sha = hashlib.sha256(path.read_bytes()).hexdigest()
+        assert sha in text and f"(sha256 {sha})" in printed
+        assert f"<pre>{html.escape(path.read_text(), quote=False)}</pre>" in text  # the contents, verbatim
+    rows = {r["controller"]: r for r in read_csv(out / "testbed_iae.csv")}
+    base = {r["controller"]: r for r in read_csv(quick_report.out / "testbed_iae.csv")}
+    assert rows.keys() == base.keys()
+    for key, r in rows.items():
+        if key in ("adsc", "lee"):  # flown with the file's gains: the setting says so and the numbers move
+            assert r["setting"] == f"{base[key]['setting']}, gains {key}-gains.toml"
+            assert r["IAE_geo_deg_s"] != base[key]["IAE_geo_deg_s"]
+        else:  # the other controllers are untouched
+            assert r == base[key]

@@ -11,10 +11,11 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import hashlib
 import os
 import platform
 import tempfile
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,9 +35,11 @@ __all__ = [
     "MATCHED_RULE",
     "PROGRESS_DELAY_S",
     "Entry",
+    "GainsFile",
     "RunBar",
     "Trace",
     "adsc_gain_overrides",
+    "apply_gains",
     "euler_deg",
     "geodesic_deg",
     "matched_overrides",
@@ -159,6 +162,62 @@ class Entry:
     controller: str
     setting: str
     overrides: Mapping[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class GainsFile:
+    """A gains TOML file (written by ``quadctl tune``) as the experiments use it.
+
+    Attributes
+    ----------
+    controller : the registered controller the file is for (its ``controller = NAME``)
+    path : where it was read from
+    gains : the checked ``[gains]`` table (field → number or list), for :func:`make_controller` overrides
+    meta : the other top-level keys (method, budget, costs, ...)
+    sha256 : SHA-256 of the file's bytes
+    text : the file as written
+    """
+
+    controller: str
+    path: Path
+    gains: Mapping[str, Any]
+    meta: Mapping[str, Any]
+    sha256: str
+    text: str
+
+    @staticmethod
+    def read(path: str | Path, controller: str | None = None) -> GainsFile:
+        """Read and check ``path``: for ``controller`` if given (a file for another one is refused), else for the
+        controller the file names (which it then must). Raises :class:`~quadctl.errors.ConfigError` naming the
+        file and the field."""
+        from quadctl.tune import read_controller_gains
+
+        path = Path(path)
+        gains, meta = read_controller_gains(path, controller, require_controller=True)
+        raw = path.read_bytes()
+        owner = str(meta["controller"])
+        return GainsFile(owner, path, gains, meta, hashlib.sha256(raw).hexdigest(), raw.decode("utf-8"))
+
+    @staticmethod
+    def sha256_of(path: str | Path) -> str:
+        """SHA-256 of a file's bytes (hex)."""
+        return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def apply_gains(entries: Sequence[Entry], gains: Mapping[str, GainsFile] | None) -> tuple[Entry, ...]:
+    """``entries`` with the gains of ``gains[entry.controller]`` laid over their overrides (the file wins), and
+    the file named in their setting; entries of other controllers are unchanged."""
+    if not gains:
+        return tuple(entries)
+    out = []
+    for e in entries:
+        g = gains.get(e.controller)
+        if g is None:
+            out.append(e)
+        else:
+            setting = f"{e.setting}, gains {g.path.name}"
+            out.append(dataclasses.replace(e, overrides={**e.overrides, **g.gains}, setting=setting))
+    return tuple(out)
 
 
 def run_entry(sc: Scenario, entry: Entry, progress: bool = False) -> SimResult:

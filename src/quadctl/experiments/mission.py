@@ -9,13 +9,22 @@ per phase; the figures are made by :mod:`quadctl.experiments.plots`.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from quadctl.controllers.registry import CONTROLLERS
-from quadctl.experiments.common import Entry, RunBar, Trace, result_path, run_entry, simulate
+from quadctl.experiments.common import (
+    Entry,
+    GainsFile,
+    RunBar,
+    Trace,
+    apply_gains,
+    result_path,
+    run_entry,
+    simulate,
+)
 from quadctl.results import SimResult
 from quadctl.scenarios import Scenario, load_scenario
 
@@ -103,8 +112,11 @@ def run_mission(
     quick: bool = False,
     bar: RunBar | None = None,
     entries: Sequence[Entry] = MISSION_ENTRIES,
+    gains: Mapping[str, GainsFile] | None = None,
 ) -> MissionExperiment:
-    """Fly the mission with each entry (``quick``: the first :data:`QUICK_DURATION` seconds only)."""
+    """Fly the mission with each entry (``quick``: the first :data:`QUICK_DURATION` seconds only); ``gains``:
+    gains files by controller name, laid over the entries of that controller (:func:`apply_gains`)."""
+    entries = apply_gains(entries, gains)
     sc = load_scenario(MISSION_SCENARIO).with_options(duration=QUICK_DURATION if quick else None, seed=seed)
     metrics: dict[str, dict[str, dict[str, float]]] = {}
     traces: dict[str, Trace] = {}

@@ -22,20 +22,31 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from quadctl.errors import ConfigError
 from quadctl.experiments import plots
 from quadctl.experiments import table4 as t4
-from quadctl.experiments.common import EXPERIMENTS, MATCHED_RULE, RunBar, software_versions, write_atomic
+from quadctl.experiments.common import (
+    EXPERIMENTS,
+    MATCHED_RULE,
+    GainsFile,
+    RunBar,
+    software_versions,
+    write_atomic,
+)
 from quadctl.experiments.mission import MISSION_ENTRIES, MissionExperiment, run_mission
 from quadctl.experiments.reading import honest_reading
 from quadctl.experiments.table4 import FAIR_KEYS, PAPER_STYLE_KEYS, TABLE4_CASES, TABLE4_ENTRIES, Table4Experiment
-from quadctl.experiments.testbed_exp import TestbedExperiment, run_testbed
+from quadctl.experiments.testbed_exp import TESTBED_SCENARIO, TestbedExperiment, default_entries, run_testbed
+from quadctl.scenarios import load_scenario
 
 __all__ = [
     "DEFAULT_OUT",
     "EXPERIMENTS",
     "IAE_DEFINITION",
     "Reproduction",
+    "flown_controllers",
     "honest_reading",
+    "read_gains_files",
     "reproduce",
     "summary_text",
 ]
@@ -70,6 +81,7 @@ class Reproduction:
     files : every file written, report.html last
     reading : the honest-reading paragraph
     wall_s : wall time [s]
+    gains : the gains files laid over the experiments' entries, by controller (``--gains``; empty: registry gains)
     """
 
     out: Path
@@ -82,6 +94,7 @@ class Reproduction:
     files: list[Path] = field(default_factory=list)
     reading: str = ""
     wall_s: float = 0.0
+    gains: dict[str, GainsFile] = field(default_factory=dict)
 
     @property
     def completed(self) -> bool:
@@ -99,23 +112,74 @@ class Reproduction:
 # ------------------------------------------------------------------------------------------------------------
 
 
+def flown_controllers(experiments: Sequence[str] = EXPERIMENTS) -> dict[str, list[str]]:
+    """The registered controllers each of ``experiments`` flies (what a ``--gains`` file can override)."""
+    out: dict[str, list[str]] = {}
+    for name in experiments:
+        if name == "mission":
+            entries: Sequence[Any] = MISSION_ENTRIES
+        elif name == "table4":
+            entries = TABLE4_ENTRIES
+        else:
+            with warnings.catch_warnings():
+                warnings.filterwarnings("ignore", message=".*triangle inequality", category=UserWarning)
+                entries = default_entries(load_scenario(TESTBED_SCENARIO))
+        out[name] = list(dict.fromkeys(e.controller for e in entries))
+    return out
+
+
+def read_gains_files(
+    paths: Sequence[str | Path | GainsFile], experiments: Sequence[str] = EXPERIMENTS
+) -> dict[str, GainsFile]:
+    """Read and check ``--gains`` files, by the controller each names, before anything runs.
+
+    Each file must name its controller (``controller = NAME``), hold valid gains for it (:meth:`GainsFile.read`)
+    and be the only file for that controller, and the controller must be flown by one of ``experiments``.
+    Raises :class:`ConfigError` naming the file otherwise.
+    """
+    flown = flown_controllers(experiments)
+    every = sorted({c for names in flown.values() for c in names})
+    files: dict[str, GainsFile] = {}
+    for p in paths:
+        g = p if isinstance(p, GainsFile) else GainsFile.read(p)
+        if g.controller in files:
+            raise ConfigError(
+                f"{g.path}: controller",
+                g.controller,
+                f"a second gains file for it (the first: {files[g.controller].path})",
+            )
+        if g.controller not in every:
+            raise ConfigError(
+                f"{g.path}: controller",
+                g.controller,
+                f"is flown by none of the experiments run ({', '.join(experiments)}); they fly: {', '.join(every)}",
+            )
+        files[g.controller] = g
+    return files
+
+
 def reproduce(
     out: str | Path = DEFAULT_OUT,
     seed: int = 0,
     only: str | None = None,
     quick: bool = False,
     progress: bool = True,
+    gains: Sequence[str | Path | GainsFile] = (),
 ) -> Reproduction:
     """Run the paper's experiments (all, or ``only`` one of :data:`EXPERIMENTS`) and write the report.
 
     ``quick`` shortens every run (tests and smoke checks; the numbers are then not the paper's experiment).
-    Writes into ``out``: the PNG figures, the CSV tables and ``report.html`` (last). Returns what was done.
+    ``gains``: gains files (``quadctl tune``), each laid over every entry of the controller it names, wherever it
+    appears; they are checked before anything runs (:func:`read_gains_files`) and listed in the report with their
+    contents and SHA-256. Writes into ``out``: the PNG figures, the CSV tables and ``report.html``
+    (last). Returns what was done.
     """
     if only is not None and only not in EXPERIMENTS:
         raise ValueError(f"unknown experiment {only!r}; one of {', '.join(EXPERIMENTS)}")
     t_start = time.perf_counter()
     out = Path(out)
     todo = [only] if only else list(EXPERIMENTS)
+    files_in = read_gains_files(gains, todo)
     n_runs = {
         "mission": len(MISSION_ENTRIES),
         "table4": len(TABLE4_ENTRIES) * len(TABLE4_CASES),
@@ -126,12 +190,21 @@ def reproduce(
         # the paper's I_zz = 0.1 violates the triangle inequality; every shipped scenario keeps it (spec §1.6)
         warnings.filterwarnings("ignore", message=".*triangle inequality", category=UserWarning)
         try:
-            mission = run_mission(seed, quick, bar) if "mission" in todo else None
-            table = t4.run_table4(seed, quick, bar) if "table4" in todo else None
-            testbed = run_testbed(seed, quick, bar) if "testbed" in todo else None
+            mission = run_mission(seed, quick, bar, gains=files_in) if "mission" in todo else None
+            table = t4.run_table4(seed, quick, bar, gains=files_in) if "table4" in todo else None
+            testbed = run_testbed(seed, quick, bar, gains=files_in) if "testbed" in todo else None
         finally:
             bar.close()
-    rep = Reproduction(out=out, seed=seed, quick=quick, only=only, mission=mission, table4=table, testbed=testbed)
+    rep = Reproduction(
+        out=out,
+        seed=seed,
+        quick=quick,
+        only=only,
+        mission=mission,
+        table4=table,
+        testbed=testbed,
+        gains=files_in,
+    )
     reading = honest_reading(mission, table, testbed)
     files: list[Path] = []
     figures = _figures(rep)
@@ -151,6 +224,7 @@ def reproduce(
         files=files,
         reading=reading,
         wall_s=wall,
+        gains=files_in,
     )
     files.append(write_atomic(out / "report.html", _html(rep, figures)))
     return rep
@@ -249,6 +323,11 @@ def _text_table(head: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
 def summary_text(rep: Reproduction) -> str:
     """The tables and the reading as plain text (what ``quadctl reproduce`` prints)."""
     parts = [f"quadctl reproduce: seed {rep.seed}{', quick (shortened runs)' if rep.quick else ''}"]
+    if rep.gains:
+        parts.append(
+            "Gains files (not the registry's gains):\n"
+            + "\n".join(f"  {c}: {g.path} (sha256 {g.sha256})" for c, g in rep.gains.items())
+        )
     if rep.mission is not None:
         phases = [p for p in ("hover", "path", "total") if p in rep.mission.phases()]
         rows = []
@@ -464,6 +543,25 @@ def _table4_html(t: Table4Experiment) -> str:
     )
 
 
+def _gains_html(rep: Reproduction) -> str:
+    if not rep.gains:
+        return (
+            "<h2>Gains files</h2><p>None (no <code>--gains</code>): every controller flies its registry gains "
+            "(ADSC's <code>ADSCGains.default()</code>, <code>ADSCGains.testbed()</code> on the testbed, and the "
+            "matched and paper-style baselines above).</p>"
+        )
+    rows = [[c, str(g.path), g.sha256] for c, g in rep.gains.items()]
+    texts = "".join(
+        f"<h3><code>{_e(g.path)}</code> ({_e(c)})</h3><pre>{_e(g.text)}</pre>" for c, g in rep.gains.items()
+    )
+    return (
+        "<h2>Gains files</h2><p><b>These runs are not on the registry's gains.</b> Each file below was laid over "
+        "every entry of the controller it names, in every experiment where that controller appears (the file's "
+        "values replace the entry's; its other gains keep the entry's values), and the <i>setting</i> column of "
+        "those runs names the file.</p>" + _table(["controller", "file", "SHA-256"], rows) + texts
+    )
+
+
 def _testbed_html(tb: TestbedExperiment) -> str:
     rows = [
         [
@@ -542,7 +640,8 @@ def _html(rep: Reproduction, figures: list[tuple[str, str, bytes]]) -> str:
         "dynamic surface control”</h1>",
         f"<p>quadctl {_e(versions['quadctl'])}, seed {rep.seed}, experiments: "
         f"{_e(rep.only or ', '.join(EXPERIMENTS))}. Command: <code>quadctl reproduce --seed {rep.seed}"
-        f"{' --only ' + _e(rep.only) if rep.only else ''}{' --quick' if rep.quick else ''}</code>.</p>",
+        f"{' --only ' + _e(rep.only) if rep.only else ''}{' --quick' if rep.quick else ''}"
+        f"{''.join(' --gains ' + _e(g.path) for g in rep.gains.values())}</code>.</p>",
         quick,
         "<h2>Honest reading</h2>",
         f'<p class="reading">{_e(rep.reading)}</p>',
@@ -554,6 +653,7 @@ def _html(rep: Reproduction, figures: list[tuple[str, str, bytes]]) -> str:
         "half the matched attitude bandwidth (PIDGains.paper_style), and Lee's controller with the published gains "
         "of Lee, Leok &amp; McClamroch 2010 (k_R = 8.81, k_Ω = 2.54, tuned for a 4.34 kg vehicle).</p>",
     ]
+    parts.append(_gains_html(rep))
     if rep.mission is not None:
         parts += [_mission_html(rep.mission), figs(_MISSION_FIGURES)]
     if rep.table4 is not None:

@@ -23,14 +23,14 @@ array with zero torque (:func:`share_structure`): the same numbers, one compiled
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import jax.numpy as jnp
 import numpy as np
 
-from quadctl.experiments.common import Entry, RunBar, Trace, geodesic_deg, run_entry
+from quadctl.experiments.common import Entry, GainsFile, RunBar, Trace, apply_gains, geodesic_deg, run_entry
 from quadctl.results import SimResult
 from quadctl.scenarios import Scenario, load_scenario
 
@@ -252,8 +252,11 @@ def run_table4(
     bar: RunBar | None = None,
     entries: Sequence[Entry] = TABLE4_ENTRIES,
     cases: Sequence[Case] = TABLE4_CASES,
+    gains: Mapping[str, GainsFile] | None = None,
 ) -> Table4Experiment:
-    """Fly every case with every entry (``quick``: the first :data:`QUICK_DURATION` seconds)."""
+    """Fly every case with every entry (``quick``: the first :data:`QUICK_DURATION` seconds); ``gains``: gains
+    files by controller name, laid over the entries of that controller (:func:`apply_gains`)."""
+    entries = apply_gains(entries, gains)
     duration = QUICK_DURATION if quick else None
     loaded = {c.scenario: load_scenario(c.scenario).with_options(duration=duration, seed=seed) for c in cases}
     like = next((sc for sc in loaded.values() if sc.plant.dist.impacts.t0.shape[0] > 0), None)

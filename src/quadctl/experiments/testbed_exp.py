@@ -15,7 +15,7 @@ periods with a rotor command at a limit (chatter shows as a large fraction).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -24,9 +24,11 @@ import numpy as np
 from quadctl.controllers.adsc import ADSCGains
 from quadctl.experiments.common import (
     Entry,
+    GainsFile,
     RunBar,
     Trace,
     adsc_gain_overrides,
+    apply_gains,
     matched_overrides,
     run_entry,
     wrap_deg,
@@ -122,10 +124,12 @@ def run_testbed(
     quick: bool = False,
     bar: RunBar | None = None,
     entries: Sequence[Entry] | None = None,
+    gains: Mapping[str, GainsFile] | None = None,
 ) -> TestbedExperiment:
-    """Fly the testbed with each entry (default :func:`default_entries`; ``quick``: :data:`QUICK_DURATION`)."""
+    """Fly the testbed with each entry (default :func:`default_entries`; ``quick``: :data:`QUICK_DURATION`);
+    ``gains``: gains files by controller name, laid over the entries of that controller (:func:`apply_gains`)."""
     sc = load_scenario(TESTBED_SCENARIO).with_options(duration=QUICK_DURATION if quick else None, seed=seed)
-    entries = tuple(entries) if entries is not None else default_entries(sc)
+    entries = apply_gains(tuple(entries) if entries is not None else default_entries(sc), gains)
     metrics: dict[str, TestbedMetrics] = {}
     traces: dict[str, Trace] = {}
     encoders: dict[str, np.ndarray] = {}
