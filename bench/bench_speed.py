@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import statistics
 import subprocess
 import sys
@@ -63,7 +64,13 @@ def one_vehicle(repeats: int) -> dict[str, float]:
     first = time.perf_counter() - t0
     run = median_time(lambda: f(*args), repeats)
     steps = sc.timing.n_steps
-    return {"compile_s": first - run, "run_s": run, "steps_per_s": steps / run, "flops_per_step": step_flops(sc, ctrl)}
+    return {
+        "compile_s": first - run,
+        "run_s": run,
+        "steps_per_s": steps / run,
+        "flops_per_step": step_flops(sc, ctrl),
+        "kernels_per_step": kernels_per_step(sc, ctrl),
+    }
 
 
 def step_flops(sc, ctrl) -> float:
@@ -80,7 +87,20 @@ def step_flops(sc, ctrl) -> float:
     return float(cost.get("flops", float("nan")))
 
 
-def batch_rate(n: int, duration: float, repeats: int) -> dict[str, float]:
+def kernels_per_step(sc, ctrl) -> int:
+    """Kernels XLA runs per closed-loop step of the one-vehicle program: the fusions, dots and library calls of
+    the scan's while-loop body. One vehicle's step is bound by their launch cost, not by arithmetic."""
+    phases = tuple((a, b) for _, a, b in sc.phases)
+    short = sc.with_options(duration=0.01)
+    f = jax.jit(sim.rollout_metrics, static_argnames=("timing", "phases"))
+    args = (ctrl, short.plant, short.trajectory, short.x0, jax.random.PRNGKey(0), short.timing, phases)
+    txt = f.lower(*args).compile().as_text()
+    bodies = re.findall(r"\n(%?[\w.\-]+) [^\n]*\{\n(.*?)\n\}", txt, re.S)
+    kinds = r" (?:fusion|dot|custom-call|convolution|reduce|sort|scatter|gather)\("
+    return max(len(re.findall(kinds, body)) for _, body in bodies)
+
+
+def batch_rate(n: int, duration: float, repeats: int, devices: list | None = None) -> dict[str, float]:
     sc = load_scenario("paper-mission").with_options(duration=duration)
     rng = np.random.default_rng(0)
     plants = batch.broadcast(sc.plant, n)
@@ -95,7 +115,7 @@ def batch_rate(n: int, duration: float, repeats: int) -> dict[str, float]:
     phases = tuple((a, b) for _, a, b in sc.phases)
 
     def go() -> np.ndarray:
-        return batch.run_batch(ctrls, plants, sc.trajectory, x0s, np.arange(n), sc.timing, phases).status
+        return batch.run_batch(ctrls, plants, sc.trajectory, x0s, np.arange(n), sc.timing, phases, devices).status
 
     t0 = time.perf_counter()
     go()
@@ -155,6 +175,11 @@ def main() -> None:
         f"one vehicle, 62 s paper mission (uncertain plant, RK4 1 kHz): compile {one['compile_s']:.1f} s, "
         f"run {one['run_s'] * 1e3:.0f} ms = {one['steps_per_s'] / 1e3:.0f} k closed-loop steps/s"
     )
+    per_kernel = 1e9 / one["steps_per_s"] / one["kernels_per_step"]
+    print(
+        f"one vehicle: {one['kernels_per_step']} XLA kernels per closed-loop step -> {per_kernel:.0f} ns per kernel "
+        "(launch-bound: the arithmetic of a step is a few microseconds of scalar work spread over many tiny kernels)"
+    )
     print(f"cached start-up (new process: import + first mission run): {cached_startup():.2f} s")
     rows = []
     for n in sizes:
@@ -166,6 +191,13 @@ def main() -> None:
         print(
             f"batch N = {n:>6}: {r['vehicle_steps_per_s'] / 1e6:6.3f} M vehicle-steps/s "
             f"(compile {r['compile_s']:.1f} s, {dur:g} s simulated each)"
+        )
+    if len(jax.devices()) > 1 and 1000 in sizes:
+        r1 = batch_rate(1000, 2.5 if a.quick else 5.0, max(2, reps - 2), devices=jax.devices()[:1])
+        two = next(r for r in rows if r["n"] == 1000)
+        print(
+            f"batch N =   1000 on one core: {r1['vehicle_steps_per_s'] / 1e6:6.3f} M vehicle-steps/s; "
+            f"{len(jax.devices())} devices give {two['vehicle_steps_per_s'] / r1['vehicle_steps_per_s']:.2f}x"
         )
     gf = matmul_gflops()
     ceiling = gf * 1e9 / one["flops_per_step"]

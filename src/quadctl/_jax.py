@@ -61,3 +61,61 @@ def pytree_dataclass(cls: type) -> type:
     data = [f.name for f in fields(cls) if not f.metadata.get("static", False)]
     meta = [f.name for f in fields(cls) if f.metadata.get("static", False)]
     return jax.tree_util.register_dataclass(cls, data_fields=data, meta_fields=meta)
+
+
+
+def _small_reduce(op: Any, a: Any, axis: int, empty: Any) -> Any:
+    import jax.numpy as jnp
+
+    a = jnp.moveaxis(jnp.asarray(a), axis, 0)
+    if a.shape[0] == 0:
+        return jnp.full(a.shape[1:], empty, a.dtype)
+    acc = a[0]
+    for i in range(1, a.shape[0]):
+        acc = op(acc, a[i])
+    return acc
+
+
+def small_sum(a: Any, axis: int = 0) -> Any:
+    """``jnp.sum(a, axis)`` as a chain of adds over a small, static axis (an empty axis gives zeros).
+
+    XLA's CPU backend hands a batched reduction over a short axis to a separate library kernel (YNNPACK) that
+    costs 50–180 ns per vehicle and step; the unrolled adds fuse with their neighbours instead (bench/, issue 5).
+    """
+    return _small_reduce(lambda x, y: x + y, a, axis, 0.0)
+
+
+def small_max(a: Any, axis: int = 0) -> Any:
+    """``jnp.max(a, axis)`` over a small, static, non-empty axis as a chain of maxima (see :func:`small_sum`)."""
+    import jax.numpy as jnp
+
+    return _small_reduce(jnp.maximum, a, axis, -jnp.inf)
+
+
+def small_min(a: Any, axis: int = 0) -> Any:
+    """``jnp.min(a, axis)`` over a small, static, non-empty axis (see :func:`small_sum`)."""
+    import jax.numpy as jnp
+
+    return _small_reduce(jnp.minimum, a, axis, jnp.inf)
+
+
+def small_norm(v: Any) -> Any:
+    """Euclidean norm over the last (small) axis, ``jnp.linalg.norm(v, axis=-1)`` without a reduction kernel."""
+    import jax.numpy as jnp
+
+    v = jnp.asarray(v)
+    return jnp.sqrt(small_sum(v * v, axis=-1))
+
+
+def all_finite(*trees: Any) -> Any:
+    """True when every entry of every leaf is finite, as one fused expression: ``x · 0`` is NaN exactly when x is
+    NaN or ±inf, so the sum of those products is finite exactly when all entries are."""
+    import jax
+    import jax.numpy as jnp
+
+    total = 0.0
+    for leaf in jax.tree_util.tree_leaves(trees):
+        leaf = jnp.asarray(leaf)
+        if leaf.size and jnp.issubdtype(leaf.dtype, jnp.inexact):
+            total = total + small_sum(leaf.reshape(-1) * 0.0)
+    return jnp.isfinite(total)

@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from quadctl._jax import pytree_dataclass
+from quadctl._jax import pytree_dataclass, small_sum
 from quadctl.errors import require
 
 
@@ -49,7 +49,7 @@ class Gusts:
 
     def __call__(self, t: Array) -> Array:
         shape = one_minus_cosine(t, self.t0, self.T)
-        return jnp.sum(shape[:, None] * self.V_m, axis=0)
+        return small_sum(shape[:, None] * self.V_m)
 
 
 @pytree_dataclass
@@ -189,7 +189,7 @@ class Turbulence:
 
     def __call__(self, t: Array) -> Array:
         on = (t >= self.t_on) & (t <= self.t_off)
-        w = jnp.sum(self.a * jnp.sin(2.0 * jnp.pi * self.f * t + self.phi), axis=1)
+        w = small_sum(self.a * jnp.sin(2.0 * jnp.pi * self.f * t + self.phi), axis=1)
         return jnp.where(on, w, 0.0)
 
 
@@ -209,7 +209,7 @@ class Impacts:
 
     def __call__(self, t: Array) -> tuple[Array, Array]:
         shape = one_minus_cosine(t, self.t0, self.T)[:, None]
-        return jnp.sum(shape * self.torque, axis=0), jnp.sum(shape * self.force, axis=0)
+        return small_sum(shape * self.torque), small_sum(shape * self.force)
 
 
 @pytree_dataclass
@@ -228,6 +228,17 @@ class TorqueDisturbance:
 
     def __call__(self, t: Array) -> Array:
         return self.bias + self.amp * jnp.sin(2.0 * jnp.pi * self.freq * t + self.phase)
+
+
+@pytree_dataclass
+class Forcing:
+    """The disturbances that depend on time only, at one instant: wind velocity (inertial) [m/s], impact force
+    (inertial) [N] and body torque [N m]. :func:`quadctl.sim.rk4_step` evaluates it once per distinct stage time
+    (three times per step instead of four)."""
+
+    wind: Array
+    force: Array
+    torque: Array
 
 
 @pytree_dataclass
@@ -276,12 +287,20 @@ class Disturbances:
         """Wind velocity w(t) in the inertial frame [m/s]."""
         return self.gusts(t) + self.turbulence(t) + self.step_wind(t)
 
-    def external(self, t: Array, v: Array, R: Array, F: Array) -> tuple[Array, Array]:
-        """Inertial force d_v [N] and body torque d_ω [N m] at time t for velocity v, attitude R, thrust F."""
-        v_rel = self.wind(t) - v
-        d_drag = 0.5 * self.rho * self.C_DA * jnp.abs(v_rel) * v_rel
+    def forcing(self, t: Array) -> Forcing:
+        """The time-only part at t: wind, impact force and body torque (the same for every RK4 stage at t)."""
         tau_imp, f_imp = self.impacts(t)
+        return Forcing(wind=self.wind(t), force=f_imp, torque=self.torque(t) + tau_imp)
+
+    def wrench(self, fc: Forcing, v: Array, R: Array, F: Array) -> tuple[Array, Array]:
+        """Inertial force d_v [N] and body torque d_ω [N m] for forcing ``fc``, velocity v, attitude R, thrust F."""
+        v_rel = fc.wind - v
+        d_drag = 0.5 * self.rho * self.C_DA * jnp.abs(v_rel) * v_rel
         e3 = jnp.array([0.0, 0.0, 1.0])
         tau_cm = jnp.cross(-self.r_cm, F * e3)
         tau_aero = jnp.cross(self.r_cp, R.T @ d_drag)
-        return d_drag + f_imp, tau_cm + tau_aero + self.torque(t) + tau_imp
+        return d_drag + fc.force, tau_cm + tau_aero + fc.torque
+
+    def external(self, t: Array, v: Array, R: Array, F: Array) -> tuple[Array, Array]:
+        """Inertial force d_v [N] and body torque d_ω [N m] at time t for velocity v, attitude R, thrust F."""
+        return self.wrench(self.forcing(t), v, R, F)

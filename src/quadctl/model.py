@@ -15,7 +15,7 @@ import numpy as np
 from jax import Array
 
 from quadctl import so3
-from quadctl._jax import pytree_dataclass
+from quadctl._jax import pytree_dataclass, small_max, small_min
 from quadctl.errors import require
 
 #: Gravitational acceleration [m/s²].
@@ -236,16 +236,16 @@ def mix(u: Array, p: QuadrotorParams) -> tuple[Array, Array]:
     b = 1.0 / (2.0 * p.l)
     d_rp = jnp.stack([-u[2] * b, u[1] * b, u[2] * b, -u[1] * b])
     d_y = u[3] / 4.0 * jnp.array([1.0, -1.0, 1.0, -1.0])
-    span_rp = jnp.max(d_rp) - jnp.min(d_rp)
+    span_rp = small_max(d_rp) - small_min(d_rp)
     scale = jnp.where(span_rp > S, S / jnp.where(span_rp > S, span_rp, 1.0), 1.0)  # safe in reverse mode
     d_rp = d_rp * scale
     da = d_rp[:, None] - d_rp[None, :]
     db = d_y[:, None] - d_y[None, :]
     k_pair = jnp.where(db > 1e-300, (S - da) / jnp.where(db > 1e-300, db, 1.0), jnp.inf)
-    k = jnp.clip(jnp.min(k_pair), 0.0, 1.0)
+    k = jnp.clip(small_min(k_pair.reshape(-1)), 0.0, 1.0)
     k = jnp.where(span_rp > S, 0.0, k)
     d = d_rp + k * d_y
-    c = jnp.clip(c, lo - jnp.min(d), hi - jnp.max(d))
+    c = jnp.clip(c, lo - small_min(d), hi - small_max(d))
     w2 = jnp.clip(c + d, lo, hi)
     return jnp.sqrt(w2), input_matrix(p.l) @ w2
 

@@ -25,11 +25,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import Array
+from scipy.spatial.transform import Rotation
 
 from quadctl import model, so3
-from quadctl._jax import pytree_dataclass, static
+from quadctl._jax import all_finite, pytree_dataclass, small_max, small_norm, static
 from quadctl.controllers.base import Controller
-from quadctl.disturbances import Disturbances
+from quadctl.disturbances import Disturbances, Forcing
 from quadctl.errors import ConfigError, require
 from quadctl.faults import Faults
 from quadctl.model import QuadrotorParams, State
@@ -157,7 +158,7 @@ class Sensors:
             gyro_bias=f(vecs["gyro_bias"]),
             bias_p=f(vecs["bias_p"]),
             bias_v=f(vecs["bias_v"]),
-            R_bias=so3.exp(f(vecs["bias_R"])),
+            R_bias=f(Rotation.from_rotvec(vecs["bias_R"]).as_matrix()),  # NumPy: no eager JAX compiles
             noisy=noisy,
             biased=biased,
         )
@@ -197,13 +198,14 @@ class Plant:
         return Plant(params=params, dist=Disturbances.none(), sensors=Sensors.none(), attitude_only=attitude_only)
 
 
-def dynamics(t: Array, x: State, Omega_cmd: Array, plant: Plant) -> State:
-    """Time derivative of the full state under a held rotor command."""
+def dynamics(t: Array, x: State, Omega_cmd: Array, plant: Plant, forcing: Forcing | None = None) -> State:
+    """Time derivative of the full state under a held rotor command (``forcing``: ``plant.dist.forcing(t)`` if
+    the caller already has it)."""
     p, d, faults = plant.params, plant.dist, plant.faults
     if faults.payload_on:
         p, d = faults.payload.apply(t, p, d)
     F, tau = faults.rotors.wrench(t, x.Omega, p) if faults.rotors_on else model.body_wrench(x.Omega, p)
-    f_ext, tau_ext = d.external(t, x.v, x.R, F)
+    f_ext, tau_ext = d.wrench(plant.dist.forcing(t) if forcing is None else forcing, x.v, x.R, F)
     if plant.gimbal is not None:
         tau_ext = tau_ext + plant.gimbal.torque(x)
     p_dot, v_dot, R_dot, w_dot = model.rigid_body_derivative(x, F, tau, f_ext, tau_ext, p)
@@ -220,10 +222,11 @@ def _axpy(a: float | Array, dx: State, x: State) -> State:
 
 def rk4_step(t: Array, x: State, Omega_cmd: Array, plant: Plant, dt: float) -> State:
     """One classical RK4 step of :func:`dynamics` followed by the SO(3) pull-back of R."""
-    k1 = dynamics(t, x, Omega_cmd, plant)
-    k2 = dynamics(t + 0.5 * dt, _axpy(0.5 * dt, k1, x), Omega_cmd, plant)
-    k3 = dynamics(t + 0.5 * dt, _axpy(0.5 * dt, k2, x), Omega_cmd, plant)
-    k4 = dynamics(t + dt, _axpy(dt, k3, x), Omega_cmd, plant)
+    f0, f_half, f1 = (plant.dist.forcing(tt) for tt in (t, t + 0.5 * dt, t + dt))  # stages 2 and 3 share t + dt/2
+    k1 = dynamics(t, x, Omega_cmd, plant, f0)
+    k2 = dynamics(t + 0.5 * dt, _axpy(0.5 * dt, k1, x), Omega_cmd, plant, f_half)
+    k3 = dynamics(t + 0.5 * dt, _axpy(0.5 * dt, k2, x), Omega_cmd, plant, f_half)
+    k4 = dynamics(t + dt, _axpy(dt, k3, x), Omega_cmd, plant, f1)
     y = jax.tree_util.tree_map(lambda xi, a, b, c, d_: xi + dt / 6.0 * (a + 2 * b + 2 * c + d_), x, k1, k2, k3, k4)
     return State(p=y.p, v=y.v, R=so3.orthonormalize(y.R), omega=y.omega, Omega=y.Omega)
 
@@ -249,13 +252,10 @@ def physics_step(t: Array, x: State, Omega_cmd: Array, plant: Plant, dt: float) 
 
 def check_state(x: State, crashed: Array) -> Array:
     """Exit status code of a new state (``ExitStatus.RUNNING`` if it is healthy)."""
-    leaves = jax.tree_util.tree_leaves(x)
-    finite = jnp.all(jnp.stack([jnp.all(jnp.isfinite(leaf)) for leaf in leaves]))
+    finite = all_finite(x)
     off = so3.orthogonality_error(x.R) > SO3_TOLERANCE
     big = (
-        (jnp.linalg.norm(x.p) > MAX_DISTANCE)
-        | (jnp.linalg.norm(x.v) > MAX_SPEED)
-        | (jnp.linalg.norm(x.omega) > MAX_RATE)
+        (small_norm(x.p) > MAX_DISTANCE) | (small_norm(x.v) > MAX_SPEED) | (small_norm(x.omega) > MAX_RATE)
     )
     return jnp.select(
         [~finite, off, big, crashed],
@@ -482,7 +482,7 @@ class RunningMetrics:
 
     def add(self, mask: Array, e_p: Array, e_att: Array, saturated: Array) -> RunningMetrics:
         m = mask.astype(e_p.dtype)
-        e4 = jnp.concatenate([jnp.abs(e_p), jnp.linalg.norm(e_p)[None]])
+        e4 = jnp.concatenate([jnp.abs(e_p), small_norm(e_p)[None]])
         return RunningMetrics(
             count=self.count + m,
             sq_p=self.sq_p + m[:, None] * e4**2,
@@ -536,10 +536,10 @@ def rollout_metrics(
         t, x, ref, cmd = rec["t"], rec["x"], rec["ref"], rec["cmd"]
         R_goal = ref.R if ref.attitude_only else cmd.R_c
         e_att = so3.geodesic_angle(R_goal, x.R)
-        sat = jnp.any((cmd.omega_cmd >= hi - 1e-9) | (cmd.omega_cmd <= lo + 1e-9))
+        sat = small_max(((cmd.omega_cmd >= hi - 1e-9) | (cmd.omega_cmd <= lo + 1e-9)).astype(cmd.omega_cmd.dtype)) > 0.5
         mask = live & (t >= t0s) & (t < t1s)
         return (new, acc.add(mask, x.p - ref.p, e_att, sat)), None
 
     init = (init_carry(controller, trajectory, x0, key, plant), RunningMetrics.zeros(len(phases)))
-    (carry, acc), _ = jax.lax.scan(step, init, None, length=timing.n_steps)
+    (carry, acc), _ = jax.lax.scan(step, init, None, length=timing.n_steps, unroll=SCAN_UNROLL)
     return finished(carry), acc.summary(timing.control_dt)

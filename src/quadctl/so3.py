@@ -10,9 +10,10 @@ R³ → so(3) (the paper's eq (10) writes "SO(3)"), and ``vee`` is its inverse, 
 
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 from jax import Array
+
+from quadctl._jax import small_max, small_sum
 
 #: Below this angle [rad] Taylor expansions replace the closed forms (their error is far below float64 eps).
 SMALL_ANGLE = 1e-4
@@ -48,7 +49,7 @@ def skew_part(M: Array) -> Array:
 
 def _safe_norm(w: Array) -> tuple[Array, Array]:
     """Return (θ, θ²) with θ = ‖w‖, with a gradient that stays finite at w = 0."""
-    theta2 = jnp.sum(w * w, axis=-1)
+    theta2 = small_sum(w * w, axis=-1)
     safe = jnp.where(theta2 > SMALL_ANGLE**2, theta2, 1.0)
     theta = jnp.where(theta2 > SMALL_ANGLE**2, jnp.sqrt(safe), jnp.sqrt(theta2 + 1e-300))
     return theta, theta2
@@ -65,11 +66,15 @@ def exp(w: Array) -> Array:
     return _I3 + A[..., None, None] * W + B[..., None, None] * (W @ W)
 
 
+def _trace(R: Array) -> Array:
+    return R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2]
+
+
 def angle(R: Array) -> Array:
     """Rotation angle θ ∈ [0, π] of R, computed as atan2(‖skew‖, cos) so it is accurate at 0 and π."""
-    c = 0.5 * (jnp.trace(R, axis1=-2, axis2=-1) - 1.0)
+    c = 0.5 * (_trace(R) - 1.0)
     s = skew_part(R)
-    sn2 = jnp.sum(s * s, axis=-1)
+    sn2 = small_sum(s * s, axis=-1)
     sn = jnp.sqrt(jnp.where(sn2 > 0, sn2, 1.0)) * (sn2 > 0)
     return jnp.arctan2(sn, c)
 
@@ -81,7 +86,7 @@ def log(R: Array) -> Array:
     axis comes from the largest column of ``(R + Rᵀ)/2 − cos θ·I = (1 − cos θ) n nᵀ``, with its sign taken from
     the skew part (at θ = π exactly either sign is a valid logarithm).
     """
-    c = jnp.clip(0.5 * (jnp.trace(R, axis1=-2, axis2=-1) - 1.0), -1.0, 1.0)
+    c = jnp.clip(0.5 * (_trace(R) - 1.0), -1.0, 1.0)
     s = skew_part(R)
     theta = angle(R)
     small = theta < SMALL_ANGLE
@@ -94,11 +99,14 @@ def log(R: Array) -> Array:
     # near-π branch: axis from the symmetric part
     Bm = 0.5 * (R + jnp.swapaxes(R, -1, -2)) - c[..., None, None] * _I3
     diag = jnp.diagonal(Bm, axis1=-2, axis2=-1)
-    onehot = jax.nn.one_hot(jnp.argmax(diag, axis=-1), 3, dtype=R.dtype)  # select, not gather: fast under vmap
-    col = jnp.sum(Bm * onehot[..., None, :], axis=-1)
-    cn = jnp.sqrt(jnp.maximum(jnp.sum(col * col, axis=-1), 1e-300))
+    # column of the largest diagonal entry, by comparisons (an argmax is a slow reduction kernel under vmap)
+    d0, d1, d2 = diag[..., 0], diag[..., 1], diag[..., 2]
+    first = (d0 >= d1) & (d0 >= d2)
+    second = ~first & (d1 >= d2)
+    col = jnp.where(first[..., None], Bm[..., :, 0], jnp.where(second[..., None], Bm[..., :, 1], Bm[..., :, 2]))
+    cn = jnp.sqrt(jnp.maximum(small_sum(col * col, axis=-1), 1e-300))
     n = col / cn[..., None]
-    sign = jnp.where(jnp.sum(n * s, axis=-1) < 0.0, -1.0, 1.0)
+    sign = jnp.where(small_sum(n * s, axis=-1) < 0.0, -1.0, 1.0)
     w_pi = (sign * theta)[..., None] * n
     return jnp.where(near_pi[..., None], w_pi, w_regular)
 
@@ -152,7 +160,8 @@ def orthonormalize(R: Array) -> Array:
 
 def orthogonality_error(R: Array) -> Array:
     """max |RᵀR − I| (element-wise), the distance from O(3) used by the simulator's SO(3) check."""
-    return jnp.max(jnp.abs(jnp.swapaxes(R, -1, -2) @ R - _I3), axis=(-2, -1))
+    D = jnp.abs(jnp.swapaxes(R, -1, -2) @ R - _I3)
+    return small_max(D.reshape(*D.shape[:-2], 9), axis=-1)
 
 
 def rot_x(a: Array) -> Array:

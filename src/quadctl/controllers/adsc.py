@@ -25,7 +25,7 @@ import jax.numpy as jnp
 from jax import Array
 
 from quadctl import model, so3
-from quadctl._jax import pytree_dataclass, static
+from quadctl._jax import pytree_dataclass, small_norm, small_sum, static
 from quadctl.controllers.base import (
     Command,
     attitude_from_thrust,
@@ -223,10 +223,10 @@ class ADSC:
         e_v = x.v - ref.v  # (17)
         s_p = e_v + g.Lambda_p * e_p  # (18)
         h_v = rbf(s_p / g.s_ref_v, g.centres, g.width)
-        D_v_hat = jnp.sum(st.W_v * h_v, axis=1) if self.rbf_position else jnp.zeros(3)  # (22)
+        D_v_hat = small_sum(st.W_v * h_v, axis=1) if self.rbf_position else jnp.zeros(3)  # (22)
         q_p = ref.a + nom.g * _E3 - D_v_hat - g.Lambda_p * e_v - g.K_p * s_p  # (20), F_v = −g e3
         q_p = safeguard_thrust_vector(q_p, nom.g)
-        b3c = q_p / jnp.linalg.norm(q_p)  # (21)
+        b3c = q_p / small_norm(q_p)  # (21)
         R_c = attitude_from_thrust(b3c, ref.psi)  # (23)–(25), E9
         R33 = x.R[2, 2]
         theta_v_hat = self.theta_v0 * st.rho_v
@@ -282,7 +282,7 @@ class ADSC:
         omega_d_dot = (omega_c - st.omega_d) / g.tau_omega  # (44)
         s_omega = x.omega - st.omega_d  # (46)
         h_w = rbf(s_omega / g.s_ref_omega, g.centres, g.width)
-        D_omega_hat = jnp.sum(st.W_omega * h_w, axis=1) if self.rbf_attitude else jnp.zeros(3)  # (52)
+        D_omega_hat = small_sum(st.W_omega * h_w, axis=1) if self.rbf_attitude else jnp.zeros(3)  # (52)
         J0 = nom.J
         F_omega = -model.inv3(J0) @ jnp.cross(x.omega, J0 @ x.omega)  # (14)
         q_omega = omega_d_dot - F_omega - D_omega_hat - g.K_omega * s_omega  # (51)
@@ -353,5 +353,5 @@ def _project(rho: Array, rate: Array, lo: Array, hi: Array, dt: float) -> Array:
 
 def _bounded(W: Array, W_max: Array) -> Array:
     """Norm projection of each axis' weight vector onto ‖Ŵ_i‖ ≤ W_max (bounded weights under noise)."""
-    n = jnp.sqrt(jnp.sum(W * W, axis=1) + 1e-300)
+    n = jnp.sqrt(small_sum(W * W, axis=1) + 1e-300)
     return W * jnp.minimum(1.0, W_max / n)[:, None]

@@ -33,7 +33,7 @@ import jax.numpy as jnp
 from jax import Array
 
 from quadctl import model, so3
-from quadctl._jax import pytree_dataclass
+from quadctl._jax import all_finite, pytree_dataclass, small_norm, small_sum
 from quadctl.model import QuadrotorParams, State
 from quadctl.trajectory import Reference
 
@@ -81,7 +81,7 @@ def safeguard_thrust_vector(q: Array, g: Array) -> Array:
     """Limit a commanded specific-force vector: q_z ≥ 0.2 g and tilt ≤ 60° (spec §3.1, applied to all)."""
     qz = jnp.maximum(q[2], MIN_VERTICAL_ACCEL_G * g)
     qxy = q[:2]
-    n = jnp.sqrt(jnp.sum(qxy * qxy) + 1e-300)
+    n = jnp.sqrt(small_sum(qxy * qxy) + 1e-300)
     lim = qz * jnp.tan(MAX_TILT)
     qxy = qxy * jnp.minimum(1.0, lim / n)
     return jnp.concatenate([qxy, qz[None]])
@@ -95,11 +95,11 @@ def attitude_from_thrust(b3c: Array, psi: Array) -> Array:
     """
     b1i = jnp.stack([jnp.cos(psi), jnp.sin(psi), 0.0 * psi])  # (23)
     b1c = b1i - jnp.dot(b1i, b3c) * b3c  # (24)
-    n = jnp.linalg.norm(b1c)
+    n = small_norm(b1c)
     b2i = jnp.stack([-jnp.sin(psi), jnp.cos(psi), 0.0 * psi])
     alt = jnp.cross(b2i, b3c)
     singular = n < 1e-6
-    b1c = jnp.where(singular, alt / jnp.linalg.norm(alt), b1c / jnp.where(singular, 1.0, n))
+    b1c = jnp.where(singular, alt / small_norm(alt), b1c / jnp.where(singular, 1.0, n))
     return jnp.stack([b1c, jnp.cross(b3c, b1c), b3c], axis=1)  # (25)
 
 
@@ -127,8 +127,7 @@ _Update = TypeVar("_Update", bound=Callable[..., tuple[Command, Any]])
 
 
 def _all_finite(*trees: Any) -> Array:
-    leaves = [leaf for tree in trees for leaf in jax.tree_util.tree_leaves(tree)]
-    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(leaf)) for leaf in leaves]))
+    return all_finite(*trees)
 
 
 #: Reference fields a controller reads, by mode (``Reference.attitude_only``); the others are ignored.
@@ -194,7 +193,7 @@ def guard_inputs(update: _Update) -> _Update:
         used = REFERENCE_FIELDS_USED[ref.attitude_only]
         ref_in = dataclasses.replace(ref, **{n: jnp.where(valid, getattr(ref, n), benign_ref[n]) for n in used})
         cmd, new = update(self, x_in, ref_in, cstate, dt)
-        ok = valid & jnp.all(jnp.isfinite(cmd.omega_cmd))
+        ok = valid & all_finite(cmd.omega_cmd)
         safe = safe_command(nominal, cmd.internals)
         pick = lambda a, b: jnp.where(ok, a, b)  # noqa: E731
         cmd = jax.tree_util.tree_map(pick, cmd, safe)

@@ -6,7 +6,7 @@ import jax.numpy as jnp
 from jax import Array
 
 from quadctl import model, so3
-from quadctl._jax import pytree_dataclass
+from quadctl._jax import pytree_dataclass, small_norm
 from quadctl.controllers.base import (
     Command,
     attitude_from_thrust,
@@ -61,7 +61,7 @@ class HoverPD:
         else:
             q = ref.a + nom.g * jnp.array([0.0, 0.0, 1.0]) - g.k_x * (x.p - ref.p) - g.k_v * (x.v - ref.v)
             q = safeguard_thrust_vector(q, nom.g)
-            R_c = attitude_from_thrust(q / jnp.linalg.norm(q), ref.psi)
+            R_c = attitude_from_thrust(q / small_norm(q), ref.psi)
             u_v = nom.m * jnp.dot(q, x.R[:, 2]) / nom.K_b
         e_R = so3.skew_part(R_c.T @ x.R)
         tau = nom.J @ (-g.k_R * e_R - g.k_w * x.omega) + jnp.cross(x.omega, nom.J @ x.omega)

@@ -25,7 +25,7 @@ import jax.numpy as jnp
 from jax import Array
 
 from quadctl import model, so3
-from quadctl._jax import pytree_dataclass
+from quadctl._jax import pytree_dataclass, small_norm
 from quadctl.controllers.base import (
     Command,
     attitude_from_thrust,
@@ -183,7 +183,7 @@ class Lee:
             return ref.R, hover_collective(nom)
         q = -g.k_x * (x.p - ref.p) - g.k_v * (x.v - ref.v) + nom.g * _E3 + ref.a  # F_d/m0 [Lee, thrust]
         q = safeguard_thrust_vector(q, nom.g)
-        R_d = attitude_from_thrust(q / jnp.linalg.norm(q), ref.psi)  # b3d, b1d (ADSC eq 24), b2d = b3d × b1d
+        R_d = attitude_from_thrust(q / small_norm(q), ref.psi)  # b3d, b1d (ADSC eq 24), b2d = b3d × b1d
         f = nom.m * jnp.dot(q, x.R @ _E3)  # f = F_dᵀ R e3 [Lee, f]
         return R_d, f / nom.K_b
 

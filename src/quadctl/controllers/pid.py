@@ -35,7 +35,7 @@ import jax.numpy as jnp
 from jax import Array
 
 from quadctl import model, so3
-from quadctl._jax import pytree_dataclass, static
+from quadctl._jax import pytree_dataclass, small_norm, small_sum, static
 from quadctl.controllers.base import (
     Command,
     attitude_from_thrust,
@@ -233,7 +233,7 @@ def _canonical(q: Array) -> Array:
 
 
 def _safe_normalize(q: Array) -> Array:
-    n2 = jnp.sum(q * q)
+    n2 = small_sum(q * q)
     return q / jnp.sqrt(jnp.where(n2 > 0.0, n2, 1.0))
 
 
@@ -241,7 +241,7 @@ def _quat_between(src: Array, dst: Array) -> Array:
     """Shortest-arc rotation taking unit vector src onto dst (PX4 ``Quatf(src, dst)``), (w, x, y, z)."""
     cr = jnp.cross(src, dst)
     dt = jnp.dot(src, dst)
-    opposite = (jnp.sum(cr * cr) < 1e-10) & (dt < 0.0)
+    opposite = (small_sum(cr * cr) < 1e-10) & (dt < 0.0)
     # antiparallel: 180° about an axis ⟂ src (src × the basis vector least aligned with src)
     a = jnp.abs(src)
     basis = jnp.eye(3)[jnp.argmin(a)]
@@ -252,7 +252,7 @@ def _quat_between(src: Array, dst: Array) -> Array:
 
 def _z_axis(q: Array) -> Array:
     """Body z axis in the inertial frame, R(q) e3, of a (not necessarily unit) quaternion."""
-    w, x, y, z = q / jnp.linalg.norm(q)
+    w, x, y, z = q / small_norm(q)
     return jnp.stack([2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y)])
 
 
@@ -353,7 +353,7 @@ class PID:
             q_raw = a_sp + nom.g * _E3
             q = safeguard_thrust_vector(q_raw, nom.g)
             q_excess = q_raw - q
-            R_d = attitude_from_thrust(q / jnp.linalg.norm(q), ref.psi)
+            R_d = attitude_from_thrust(q / small_norm(q), ref.psi)
             u_v = nom.m * jnp.dot(q, x.R @ _E3) / nom.K_b  # f = F_dᵀ R e3
             w_ff = jnp.zeros(3)
         rate_sp, e_att = self._rate_setpoint(x.R, R_d)
