@@ -49,7 +49,9 @@ class Gusts:
 
     def __call__(self, t: Array) -> Array:
         shape = one_minus_cosine(t, self.t0, self.T)
-        return small_sum(shape[:, None] * self.V_m)
+        # a dot, not a sum: XLA's CPU backend would fuse the shapes into each wind component and evaluate every
+        # gust's cosine three times; the dot makes it compute them once (≈ 3× cheaper under vmap)
+        return shape @ self.V_m
 
 
 @pytree_dataclass
