@@ -231,7 +231,7 @@ def test_reproduce_bad_gains_files_exit_2_before_any_work(
 ) -> None:
     from quadctl.experiments import report, table4
 
-    for name in ("run_mission", "run_testbed", "RunBar"):
+    for name in ("run_mission", "run_testbed", "run_tuned_table4", "RunBar"):
         monkeypatch.setattr(report, name, _no_work)
     monkeypatch.setattr(table4, "run_table4", _no_work)
     args = ["reproduce", "--quick", "--out", str(tmp_path / "out"), "--no-progress"]

@@ -40,7 +40,14 @@ FIGURES = {
     "fig11_testbed_errors.png",
     "fig12_testbed_inputs.png",
 }
-TABLES = {"mission_errors.csv", "table4_runs.csv", "table4_paper_style.csv", "table4_fair.csv", "testbed_iae.csv"}
+TABLES = {
+    "mission_errors.csv",
+    "table4_runs.csv",
+    "table4_paper_style.csv",
+    "table4_fair.csv",
+    "table4_tuned.csv",
+    "testbed_iae.csv",
+}
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
@@ -149,6 +156,7 @@ def test_cli_reproduce_only(quick_report: Reproduction, tmp_path: Path, capsys: 
             "table4_runs.csv",
             "table4_paper_style.csv",
             "table4_fair.csv",
+            "table4_tuned.csv",
         ]
     )
     for name in ("table4_fair.csv", "table4_runs.csv"):  # same numbers as the full quick reproduction

@@ -37,6 +37,7 @@ from quadctl.experiments.mission import MISSION_ENTRIES, MissionExperiment, run_
 from quadctl.experiments.reading import honest_reading
 from quadctl.experiments.table4 import FAIR_KEYS, PAPER_STYLE_KEYS, TABLE4_CASES, TABLE4_ENTRIES, Table4Experiment
 from quadctl.experiments.testbed_exp import TESTBED_SCENARIO, TestbedExperiment, default_entries, run_testbed
+from quadctl.experiments.tuned import TUNED_CONTROLLERS, TunedTable4, run_tuned_table4
 from quadctl.scenarios import load_scenario
 
 __all__ = [
@@ -82,6 +83,7 @@ class Reproduction:
     reading : the honest-reading paragraph
     wall_s : wall time [s]
     gains : the gains files laid over the experiments' entries, by controller (``--gains``; empty: registry gains)
+    tuned : Table 4 with the equal-budget tuned gains beside the Table-4 gains (None where Table 4 did not run)
     """
 
     out: Path
@@ -95,11 +97,12 @@ class Reproduction:
     reading: str = ""
     wall_s: float = 0.0
     gains: dict[str, GainsFile] = field(default_factory=dict)
+    tuned: TunedTable4 | None = None
 
     @property
     def completed(self) -> bool:
         """Whether every run reached its end."""
-        exps = [e for e in (self.mission, self.table4, self.testbed) if e is not None]
+        exps = [e for e in (self.mission, self.table4, self.testbed, self.tuned) if e is not None]
         return all(e.completed for e in exps)
 
     @property
@@ -171,7 +174,8 @@ def reproduce(
     ``quick`` shortens every run (tests and smoke checks; the numbers are then not the paper's experiment).
     ``gains``: gains files (``quadctl tune``), each laid over every entry of the controller it names, wherever it
     appears; they are checked before anything runs (:func:`read_gains_files`) and listed in the report with their
-    contents and SHA-256. Writes into ``out``: the PNG figures, the CSV tables and ``report.html``
+    contents and SHA-256. Table 4 is also flown with the shipped equal-budget tuned gains
+    (:mod:`quadctl.experiments.tuned`). Writes into ``out``: the PNG figures, the CSV tables and ``report.html``
     (last). Returns what was done.
     """
     if only is not None and only not in EXPERIMENTS:
@@ -182,7 +186,7 @@ def reproduce(
     files_in = read_gains_files(gains, todo)
     n_runs = {
         "mission": len(MISSION_ENTRIES),
-        "table4": len(TABLE4_ENTRIES) * len(TABLE4_CASES),
+        "table4": (len(TABLE4_ENTRIES) + len(TUNED_CONTROLLERS)) * len(TABLE4_CASES),
         "testbed": _TESTBED_RUNS,
     }
     bar = RunBar(sum(n_runs[k] for k in todo), enabled=progress)
@@ -192,6 +196,7 @@ def reproduce(
         try:
             mission = run_mission(seed, quick, bar, gains=files_in) if "mission" in todo else None
             table = t4.run_table4(seed, quick, bar, gains=files_in) if "table4" in todo else None
+            tuned = run_tuned_table4(table, seed, quick, bar) if table is not None else None
             testbed = run_testbed(seed, quick, bar, gains=files_in) if "testbed" in todo else None
         finally:
             bar.close()
@@ -204,6 +209,7 @@ def reproduce(
         table4=table,
         testbed=testbed,
         gains=files_in,
+        tuned=tuned,
     )
     reading = honest_reading(mission, table, testbed)
     files: list[Path] = []
@@ -225,6 +231,7 @@ def reproduce(
         reading=reading,
         wall_s=wall,
         gains=files_in,
+        tuned=tuned,
     )
     files.append(write_atomic(out / "report.html", _html(rep, figures)))
     return rep
@@ -299,6 +306,8 @@ def _tables(rep: Reproduction) -> dict[str, str]:
         out["table4_runs.csv"] = to_csv(rep.table4.rows())
         out["table4_paper_style.csv"] = to_csv(rep.table4.comparison(PAPER_STYLE_KEYS))
         out["table4_fair.csv"] = to_csv(rep.table4.comparison(FAIR_KEYS))
+    if rep.tuned is not None:
+        out["table4_tuned.csv"] = to_csv(rep.tuned.rows())
     if rep.testbed is not None:
         out["testbed_iae.csv"] = to_csv(rep.testbed.rows())
     return out
@@ -351,6 +360,19 @@ def summary_text(rep: Reproduction) -> str:
             ]
             head = ["case", f"{keys[0]}", f"{keys[1]}", "adsc", "paper P/L/Pr", "ours P/A, L/A", "paper P/Pr, L/Pr"]
             parts.append(f"Table 4, {title}: IAE_geo [deg s]\n" + _text_table(head, rows))
+    if rep.tuned is not None:
+        tt = rep.tuned
+        rows = [
+            [c.label] + [f"{tt.iae(c.scenario, k, t):.0f}" for k in tt.controllers for t in (False, True)]
+            for c in tt.base.cases
+        ]
+        head = ["case", *(f"{k} {w}" for k in tt.controllers for w in ("T4", "tuned"))]
+        parts.append(
+            "Table 4, equal-budget tuned: IAE_geo [deg s] with the Table-4 gains (T4) and tuned\n"
+            + _text_table(head, rows)
+            + "\n"
+            + tt.reading()
+        )
     if rep.testbed is not None:
         rows = [
             [
@@ -562,6 +584,91 @@ def _gains_html(rep: Reproduction) -> str:
     )
 
 
+def _tuned_html(tt: TunedTable4, overridden: Sequence[str]) -> str:
+    from quadctl.tune import CostWeights
+
+    w = CostWeights()
+    ctrls = tt.controllers
+    head = ["case", *(f"{k} {which}" for k in ctrls for which in ("Table-4 gains", "tuned")), "lowest (tuned)"]
+    rows = []
+    for c in tt.base.cases:
+        best = min(ctrls, key=lambda k: tt.iae(c.scenario, k, True))
+        rows.append([c.label, *(_num(tt.iae(c.scenario, k, t)) for k in ctrls for t in (False, True)), best])
+
+    def cost(meta: Any, key: str) -> str:
+        v = meta.get(key)
+        return "—" if v is None else f"{float(v):.5g}"
+
+    def pct(meta: Any, key: str) -> str:
+        v = meta.get(key)
+        return "—" if v is None else f"{100 * float(v):.1f} %"
+
+    meta_rows = [
+        [
+            k,
+            f.path.name,
+            f.sha256[:12],
+            str(f.meta.get("method", "—")),
+            str(f.meta.get("budget", "—")),
+            str(f.meta.get("simulated_steps", "—")),
+            f"{cost(f.meta, 'default_cost')} → {cost(f.meta, 'cost')}",
+            f"{cost(f.meta, 'held_out_default_cost')} → {cost(f.meta, 'held_out_cost')}",
+            f"{cost(f.meta, 'held_out_default_iae_att')} → {cost(f.meta, 'held_out_iae_att')}",
+            f"{pct(f.meta, 'held_out_default_sat_fraction')} → {pct(f.meta, 'held_out_sat_fraction')}",
+            str(f.meta.get("held_out_plants", "—")),
+        ]
+        for k, f in tt.files.items()
+    ]
+    b = tt.budget()
+    note = (
+        f' <span class="note">For {", ".join(overridden)} the "Table-4 gains" are those of the --gains file.</span>'
+        if overridden
+        else ""
+    )
+    files = "".join(
+        f"<h3><code>{_e(f.path.name)}</code> ({_e(k)}, SHA-256 {_e(f.sha256)})</h3><pre>{_e(f.text)}</pre>"
+        for k, f in tt.files.items()
+    )
+    return (
+        "<h2>Equal-budget tuned</h2>"
+        f"<p>Every controller of the fair Table-4 comparison ({_e(', '.join(ctrls))}) was tuned by "
+        f"<code>quadctl tune</code> with the same budget: scenario <code>{_e(b['scenario'])}</code>, method "
+        f"{_e(b['method'])}, {_e(b['budget'])} trials of {_e(b['plants'])} sampled plants each "
+        f"({_e(b['simulated_steps'])} simulated vehicle-steps per controller), seed {_e(b['seed'])}"
+        + ("" if b["equal"] else " — <b>the files do not all record the same budget</b>")
+        + ". The gains ship with quadctl (<code>quadctl/experiments/tuned/*.toml</code>, regenerated by "
+        "<code>python -m quadctl.experiments.tuned --budget N</code>) and are flown here on the four cases; "
+        "IAE_geo in deg·s (table4_tuned.csv)."
+        + note
+        + "</p>"
+        + _table(head, rows)
+        + f'<p class="reading">{_e(tt.reading())}</p>'
+        + "<p><b>Tuning record</b> (from the files; default → tuned. Cost = the tuning cost of quadctl.tune with "
+        f"its default weights, ({w.w_p:g} ∫‖e_p‖ dt + {w.w_att:g} ∫|θ_att| dt + {w.w_u:g} effort)/T + "
+        f"{w.w_sat:g} · saturated fraction + {w.w_fail:g} · [failed], on the tuning plants and on held-out plants "
+        "of the same distributions, with two of its terms on the held-out plants).</p>"
+        + _table(
+            [
+                "controller",
+                "file",
+                "SHA-256",
+                "method",
+                "trials",
+                "simulated steps",
+                "tuning cost",
+                "held-out cost",
+                "held-out ∫|θ_att| dt [rad s]",
+                "held-out saturated periods",
+                "held-out plants",
+            ],
+            meta_rows,
+        )
+        + "<details><summary>The tuned gains files</summary>"
+        + files
+        + "</details>"
+    )
+
+
 def _testbed_html(tb: TestbedExperiment) -> str:
     rows = [
         [
@@ -658,6 +765,8 @@ def _html(rep: Reproduction, figures: list[tuple[str, str, bytes]]) -> str:
         parts += [_mission_html(rep.mission), figs(_MISSION_FIGURES)]
     if rep.table4 is not None:
         parts += [_table4_html(rep.table4), figs(_TABLE4_FIGURES)]
+    if rep.tuned is not None:
+        parts.append(_tuned_html(rep.tuned, [c for c in rep.tuned.controllers if c in rep.gains]))
     if rep.testbed is not None:
         parts += [_testbed_html(rep.testbed), figs(_TESTBED_FIGURES)]
     overrides = "[sim] seed and the duration" if rep.quick else "[sim] seed"

@@ -1,0 +1,420 @@
+"""Equal-budget tuned gains of the Table-4 controllers, shipped as package data, and the script that makes them.
+
+Every controller of the Table-4 comparison (:data:`TUNED_CONTROLLERS`: ``adsc``, ``pid``, ``pid-euler``, ``lee``)
+is tuned by :func:`quadctl.tune.tune` with the same settings: scenario :data:`TUNING_SCENARIO`, Optuna TPE, the
+same ``budget`` of trials on the same :data:`PLANTS` sampled plants (so the same number of simulated vehicle-steps)
+and the same seed. Each result is scored on :data:`HELD_OUT` further plants of the same distributions (samples
+``PLANTS …``), and written to ``<controller>.toml`` in this folder with the budget and the held-out costs in its
+metadata. :func:`run_tuned_table4` flies these files on the four Table-4 cases beside the same controllers with
+their Table-4 gains (:class:`TunedTable4`); it is the "Equal-budget tuned" section of the reproduction report
+(:mod:`quadctl.experiments.report`).
+
+Regenerate (the shipped files: ``--budget 600``, about 31 min on a shared 2-core machine); ``--rescore`` only scores
+the existing files again::
+
+    python -m quadctl.experiments.tuned --budget 600
+"""
+
+from __future__ import annotations
+
+import math
+import tempfile
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from quadctl.experiments.common import Entry, GainsFile, RunBar
+from quadctl.experiments.table4 import Table4Experiment, run_table4
+
+__all__ = [
+    "HELD_OUT",
+    "HELD_OUT_TERMS",
+    "METHOD",
+    "PLANTS",
+    "SAMPLER",
+    "SEED",
+    "TRADE_RISE",
+    "TUNED_CONTROLLERS",
+    "TUNED_SUFFIX",
+    "TUNING_SCENARIO",
+    "TunedTable4",
+    "held_out_terms",
+    "load_tuned",
+    "regenerate",
+    "rescore",
+    "run_tuned_table4",
+    "score",
+    "tuned_dir",
+    "tuned_entries",
+]
+
+#: The Table-4 controllers that get the equal budget (ADSC and the three matched baselines).
+TUNED_CONTROLLERS = ("adsc", "pid", "pid-euler", "lee")
+#: The scenario every controller is tuned on.
+TUNING_SCENARIO = "paper-table4"
+#: Tuning method and Optuna sampler.
+METHOD = "optuna"
+SAMPLER = "tpe"
+#: Sampled plants of the tuning cost (the same K plants for every controller).
+PLANTS = 8
+#: Held-out plants (samples PLANTS … PLANTS + HELD_OUT − 1) that score the result.
+HELD_OUT = 16
+#: Plant-sampling and sampler seed.
+SEED = 0
+#: Label suffix of a tuned controller in the report's tables (``adsc-tuned``).
+TUNED_SUFFIX = "-tuned"
+#: Relative rise of the held-out attitude-error term above which the reading says tuning traded attitude error
+#: for fewer saturated periods.
+TRADE_RISE = 0.01
+#: How the sentences of :meth:`TunedTable4.reading` name each controller.
+_NAMES = {"adsc": "ADSC", "pid": "the quaternion PID", "pid-euler": "the Euler PID", "lee": "Lee"}
+
+
+def tuned_dir() -> Path:
+    """The folder of the shipped gains files."""
+    return Path(str(resources.files(__name__)))
+
+
+def load_tuned(
+    controllers: Sequence[str] = TUNED_CONTROLLERS, folder: str | Path | None = None
+) -> dict[str, GainsFile]:
+    """The tuned gains files of ``controllers`` (from ``folder``, default the shipped ones), checked: each file
+    must say it is for its controller (``controller = NAME``) and hold valid gains for it."""
+    base = Path(folder) if folder is not None else tuned_dir()
+    return {c: GainsFile.read(base / f"{c}.toml", c) for c in controllers}
+
+
+#: The terms of the tuning cost recorded for the defaults and the tuned gains on the held-out plants: the cost,
+#: ∫|θ_att| dt [rad s], the effort ∫ mean((Ω − Ω_h)/Ω_h)² dt [s] and the fraction of saturated periods.
+HELD_OUT_TERMS = ("cost", "iae_att", "effort", "sat_fraction")
+
+
+def held_out_terms(
+    controller: str,
+    gains: Mapping[str, Any] | None = None,
+    *,
+    plants: int = PLANTS,
+    held_out: int = HELD_OUT,
+    seed: int = SEED,
+) -> dict[str, float]:
+    """The tuning-cost terms (:func:`quadctl.tune.rollout_cost`, means) of ``controller`` with ``gains`` (None: its
+    defaults) on the held-out plants: samples ``plants … plants + held_out − 1`` of the tuning distributions."""
+    import numpy as np
+
+    from quadctl.tune import TuneProblem
+
+    problem = TuneProblem.make(
+        controller, TUNING_SCENARIO, plants=held_out, seed=seed, first_sample=plants, overrides=dict(gains or {})
+    )
+    return problem.terms(np.zeros(len(problem.space)))
+
+
+def score(path: str | Path, controller: str, held_out: int = HELD_OUT) -> dict[str, Any]:
+    """Score the gains file ``path`` (tuned on its ``plants`` plants with its ``seed``) and the defaults on
+    ``held_out`` further plants, and write the result into the file's metadata (``held_out_*`` keys)."""
+    from quadctl.tune import read_gains_file, write_gains
+
+    gains, meta = read_gains_file(path)
+    plants, seed = int(meta.get("plants", PLANTS)), int(meta.get("seed", SEED))
+    default = held_out_terms(controller, None, plants=plants, held_out=held_out, seed=seed)
+    tuned = held_out_terms(controller, gains, plants=plants, held_out=held_out, seed=seed)
+    meta = {k: v for k, v in meta.items() if not k.startswith("held_out_")}
+    meta.update(held_out_plants=held_out, held_out_first_sample=plants)
+    for k in HELD_OUT_TERMS:
+        meta[f"held_out_default_{k}"] = default[k]
+        meta[f"held_out_{k}"] = tuned[k]
+    meta["held_out_improvement"] = (default["cost"] - tuned["cost"]) / default["cost"]
+    write_gains(path, gains, **meta)
+    return meta
+
+
+def regenerate(
+    budget: int,
+    controllers: Sequence[str] = TUNED_CONTROLLERS,
+    out: str | Path | None = None,
+    *,
+    plants: int = PLANTS,
+    held_out: int = HELD_OUT,
+    seed: int = SEED,
+    storage: str | Path | None = None,
+    scheduler: str | None = "serial",
+    workers: int | None = None,
+    log: Callable[[str], None] = print,
+) -> dict[str, dict[str, Any]]:
+    """Tune every controller with the same ``budget`` of Optuna trials, write ``out/<controller>.toml`` and
+    :func:`score` it on the held-out plants.
+
+    ``storage``: folder of the Optuna SQLite studies (default a temporary one; give one to resume an interrupted
+    run). Returns, per controller, the metadata written (costs, simulated steps) and the wall time.
+    """
+    import quadctl
+    from quadctl.tune import RANGE_FACTOR, read_gains_file, tune, write_gains
+
+    dest = Path(out) if out is not None else tuned_dir()
+    summary: dict[str, dict[str, Any]] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        studies = Path(storage) if storage is not None else Path(tmp)
+        studies.mkdir(parents=True, exist_ok=True)
+        for c in controllers:
+            t0 = time.perf_counter()
+            path = dest / f"{c}.toml"
+            log(f"tuning {c}: {METHOD}-{SAMPLER}, budget {budget}, {plants} plants of {TUNING_SCENARIO}, seed {seed}")
+            result = tune(
+                c,
+                TUNING_SCENARIO,
+                budget,
+                METHOD,
+                path,
+                sampler=SAMPLER,
+                plants=plants,
+                seed=seed,
+                storage=studies / f"{c}.db",
+                scheduler=scheduler,
+                workers=workers,
+            )
+            gains, meta = read_gains_file(path)
+            meta.update(
+                sampler=SAMPLER,
+                range_factor=RANGE_FACTOR,
+                steps_per_evaluation=result.extra["steps_per_evaluation"],
+                quadctl=quadctl.__version__,
+                regenerate=f"python -m quadctl.experiments.tuned --budget {budget}",
+            )
+            write_gains(path, gains, **meta)
+            meta = score(path, c, held_out)
+            summary[c] = {**meta, "wall_s": time.perf_counter() - t0}
+            log(_scored(c, meta) + f", {summary[c]['wall_s']:.0f} s -> {path}")
+    return summary
+
+
+def rescore(
+    controllers: Sequence[str] = TUNED_CONTROLLERS,
+    folder: str | Path | None = None,
+    held_out: int = HELD_OUT,
+    log: Callable[[str], None] = print,
+) -> dict[str, dict[str, Any]]:
+    """:func:`score` the existing files again (no tuning): after a change of the simulator or of the held-out set."""
+    base = Path(folder) if folder is not None else tuned_dir()
+    out = {}
+    for c in controllers:
+        out[c] = score(base / f"{c}.toml", c, held_out)
+        log(_scored(c, out[c]))
+    return out
+
+
+def _scored(c: str, m: Mapping[str, Any]) -> str:
+    return (
+        f"  {c}: training cost {m['default_cost']:.5g} -> {m['cost']:.5g}, held-out {m['held_out_default_cost']:.5g}"
+        f" -> {m['held_out_cost']:.5g} ({100 * m['held_out_improvement']:.1f} %), saturated "
+        f"{100 * m['held_out_default_sat_fraction']:.1f} -> {100 * m['held_out_sat_fraction']:.1f} %, "
+        f"{m.get('simulated_steps')} simulated steps"
+    )
+
+
+# ------------------------------------------------------------------------------------------------------------
+# The Table-4 comparison
+# ------------------------------------------------------------------------------------------------------------
+
+
+def tuned_entries(files: Mapping[str, GainsFile]) -> tuple[Entry, ...]:
+    """One Table-4 entry per gains file: label ``CONTROLLER-tuned``, the file's gains as overrides."""
+    return tuple(Entry(f"{c}{TUNED_SUFFIX}", c, "tuned (equal budget)", dict(f.gains)) for c, f in files.items())
+
+
+def _name(c: str) -> str:
+    return _NAMES.get(c, c)
+
+
+def _span(vals: Sequence[float], fmt: str = "{:.1f}") -> str:
+    lo, hi = fmt.format(min(vals)), fmt.format(max(vals))
+    return lo if lo == hi else f"{lo}–{hi}"
+
+
+@dataclass(frozen=True)
+class TunedTable4:
+    """Table 4 flown by the equal-budget tuned controllers (``tuned``, entries ``CONTROLLER-tuned``) beside the
+    same controllers with their Table-4 gains (``base``, the reproduction's Table 4); ``files`` by controller."""
+
+    files: dict[str, GainsFile]
+    tuned: Table4Experiment
+    base: Table4Experiment
+
+    @property
+    def controllers(self) -> list[str]:
+        return list(self.files)
+
+    @property
+    def completed(self) -> bool:
+        return self.tuned.completed
+
+    def iae(self, scenario: str, controller: str, tuned: bool) -> float:
+        """IAE_geo [deg s] of ``controller`` on ``scenario``, tuned or with its Table-4 gains."""
+        if tuned:
+            return self.tuned.runs[(scenario, f"{controller}{TUNED_SUFFIX}")].iae_geo
+        return self.base.runs[(scenario, controller)].iae_geo
+
+    def budget(self) -> dict[str, Any]:
+        """The tuning budget as the files record it; ``equal`` says whether every file has the same one."""
+        keys = ("scenario", "method", "budget", "plants", "seed", "simulated_steps")
+        seen = {k: sorted({str(f.meta.get(k)) for f in self.files.values()}) for k in keys}
+        first = next(iter(self.files.values())).meta
+        return {**{k: first.get(k) for k in keys}, "equal": all(len(v) == 1 for v in seen.values())}
+
+    def rows(self) -> list[dict[str, Any]]:
+        """One row per case and controller: IAE_geo and IAE_eul [deg s] with the Table-4 gains and tuned, the
+        change of IAE_geo [%], the tuned run's status and the file's held-out costs."""
+        rows = []
+        for c in self.base.cases:
+            for k in self.controllers:
+                b, t = self.base.runs[(c.scenario, k)], self.tuned.runs[(c.scenario, f"{k}{TUNED_SUFFIX}")]
+                meta = self.files[k].meta
+                rows.append(
+                    {
+                        "scenario": c.scenario,
+                        "case": c.label,
+                        "controller": k,
+                        "IAE_geo_table4_gains": b.iae_geo,
+                        "IAE_geo_tuned": t.iae_geo,
+                        "IAE_geo_change_pct": 100.0 * (t.iae_geo / b.iae_geo - 1.0),
+                        "IAE_eul_table4_gains": b.iae_eul,
+                        "IAE_eul_tuned": t.iae_eul,
+                        "status_tuned": t.status,
+                        "held_out_default_cost": float(meta.get("held_out_default_cost", math.nan)),
+                        "held_out_tuned_cost": float(meta.get("held_out_cost", math.nan)),
+                    }
+                )
+        return rows
+
+    def reading(self) -> str:
+        """Sentences generated from the numbers: who wins after equal tuning and by how much, what tuning changed,
+        and what the budget was."""
+        cases, ctrls = self.base.cases, self.controllers
+        b = self.budget()
+        steps = b["simulated_steps"]
+        head = (
+            f"With an equal tuning budget ({b['budget']} {b['method']} trials, "
+            + (f"{float(steps) / 1e6:.1f} M simulated vehicle-steps " if steps is not None else "")
+            + f"per controller on {b['plants']} sampled plants of {b['scenario']})"
+            if b["equal"]
+            else "With tuning budgets that differ between the files (see the table below)"
+        )
+
+        def ranked(c: Any, tuned: bool) -> list[str]:
+            return sorted(ctrls, key=lambda k: self.iae(c.scenario, k, tuned))
+
+        order = {c.scenario: ranked(c, True) for c in cases}
+        margin = (
+            {
+                c.scenario: 100.0
+                * (
+                    self.iae(c.scenario, order[c.scenario][1], True) / self.iae(c.scenario, order[c.scenario][0], True)
+                    - 1.0
+                )
+                for c in cases
+            }
+            if len(ctrls) > 1
+            else {}
+        )
+        s: list[str] = []
+        wins = {k: [c for c in cases if order[c.scenario][0] == k] for k in ctrls}
+        if len(ctrls) > 1:
+            (w, won), *_ = sorted(wins.items(), key=lambda kv: -len(kv[1]))
+            if len(won) == len(cases):
+                runners = sorted({order[c.scenario][1] for c in cases}, key=ctrls.index)
+                s.append(
+                    f"{head}, {_name(w)} has the lowest IAE_geo in all {len(cases)} Table-4 cases, "
+                    f"{_span([margin[c.scenario] for c in cases])} % below the next best "
+                    f"({' / '.join(_name(r) for r in runners)})."
+                )
+            else:
+                per = "; ".join(
+                    f"{c.label}: {_name(order[c.scenario][0])}, {margin[c.scenario]:.1f} % below "
+                    f"{_name(order[c.scenario][1])}"
+                    for c in cases
+                )
+                counts = ", ".join(f"{_name(k)} in {len(v)}" for k, v in wins.items() if v)
+                s.append(f"{head}, the lowest IAE_geo goes to {counts} of the {len(cases)} cases ({per}).")
+            before = {k: sum(ranked(c, False)[0] == k for c in cases) for k in ctrls}
+            s.append(
+                "With the Table-4 gains the lowest of these four was "
+                + ", ".join(f"{_name(k)} in {n}" for k, n in before.items() if n)
+                + f" of the {len(cases)} cases."
+            )
+        change = {
+            k: 100.0
+            * (sum(self.iae(c.scenario, k, True) / self.iae(c.scenario, k, False) for c in cases) / len(cases) - 1)
+            for k in ctrls
+        }
+        s.append(
+            "Tuning changed IAE_geo by "
+            + ", ".join(f"{change[k]:+.1f} % ({_name(k)})" for k in ctrls)
+            + " on average over the cases."
+        )
+        held = {k: self.files[k].meta for k in ctrls}
+        if all("held_out_cost" in m for m in held.values()) and len(ctrls) > 1:
+            best = min(ctrls, key=lambda k: float(held[k]["held_out_cost"]))
+            s.append(
+                f"On the tuner's own objective, the tuning cost on {held[best].get('held_out_plants')} held-out "
+                f"plants, the lowest after tuning is {_name(best)}'s ({float(held[best]['held_out_cost']):.4f}, "
+                "against "
+                + ", ".join(f"{float(held[k]['held_out_cost']):.4f} for {_name(k)}" for k in ctrls if k != best)
+                + ")."
+            )
+        keys = [f"held_out_{d}{t}" for d in ("", "default_") for t in ("sat_fraction", "iae_att")]
+        traded = [
+            k
+            for k in ctrls
+            if change[k] > 0
+            and all(x in held[k] for x in keys)
+            and float(held[k]["held_out_sat_fraction"]) < float(held[k]["held_out_default_sat_fraction"])
+            and float(held[k]["held_out_iae_att"]) > (1 + TRADE_RISE) * float(held[k]["held_out_default_iae_att"])
+        ]
+        if traded:
+            s.append(
+                "The tuning cost is not IAE_geo: it also charges saturated periods and effort, and for "
+                + " and ".join(_name(k) for k in traded)
+                + " the tuner lowered it by saturating less ("
+                + "; ".join(
+                    f"{_name(k)}: {100 * float(held[k]['held_out_default_sat_fraction']):.1f} → "
+                    f"{100 * float(held[k]['held_out_sat_fraction']):.1f} % of periods, ∫|θ_att| dt "
+                    f"{float(held[k]['held_out_default_iae_att']):.2f} → {float(held[k]['held_out_iae_att']):.2f} rad s"
+                    for k in traded
+                )
+                + " on the held-out plants) at the price of a larger attitude error there, in line with "
+                + ("its" if len(traded) == 1 else "their")
+                + " higher IAE_geo here."
+            )
+        if "adsc" in ctrls and len(ctrls) > 1:
+            others = [k for k in ctrls if k != "adsc"]
+
+            def ratio(c: Any, tuned: bool) -> float:
+                return min(self.iae(c.scenario, k, tuned) for k in others) / self.iae(c.scenario, "adsc", tuned)
+
+            s.append(
+                f"The best baseline's IAE_geo over ADSC's is {_span([ratio(c, True) for c in cases], '{:.2f}')} "
+                f"after tuning, against {_span([ratio(c, False) for c in cases], '{:.2f}')} with the Table-4 gains."
+            )
+        worse = [k for k in ctrls if not float(self.files[k].meta.get("held_out_improvement", 0.0)) > 0.0]
+        if worse:
+            s.append("Tuning did not lower the held-out tuning cost of " + " or ".join(_name(k) for k in worse) + ".")
+        s.append(
+            f"The tuning cost (tracking, effort and saturation, averaged over sampled plants) was measured on "
+            f"{b['scenario']} only, so the ±2π/3 and disturbed cases show how the tuned gains carry over."
+        )
+        return " ".join(s)
+
+
+def run_tuned_table4(
+    base: Table4Experiment,
+    seed: int = 0,
+    quick: bool = False,
+    bar: RunBar | None = None,
+    files: Mapping[str, GainsFile] | None = None,
+) -> TunedTable4:
+    """Fly the cases of ``base`` with the tuned gains (default: the shipped files of :data:`TUNED_CONTROLLERS`)."""
+    files = dict(files) if files is not None else load_tuned()
+    tuned = run_table4(seed, quick, bar, entries=tuned_entries(files), cases=base.cases)
+    return TunedTable4(files=files, tuned=tuned, base=base)
