@@ -47,6 +47,8 @@ MAX_RATE = 200.0
 CRASH_SPEED = 2.0
 #: Control periods per iteration of the compiled time loop (loop overhead vs compile time; measured best at 1–2).
 SCAN_UNROLL = 1
+#: Control periods whose sensor noise is drawn in one vectorised call (:func:`scan_periods`).
+NOISE_BLOCK = 128
 #: Tilt [rad] at ground contact above which the vehicle has crashed.
 CRASH_TILT = math.radians(60.0)
 
@@ -163,12 +165,26 @@ class Sensors:
             biased=biased,
         )
 
+    def noise(self, key: Array, k: Array) -> Array:
+        """Standard-normal draws (4, 3) of control period k: position, velocity, attitude and gyro rows."""
+        return jax.random.normal(jax.random.fold_in(key, k), (4, 3), dtype=jnp.result_type(float))
+
+    def noise_block(self, key: Array, k0: Array, n: int) -> Array:
+        """:meth:`noise` of periods k0 … k0 + n − 1 in one vectorised draw (n, 4, 3): the same numbers, but the
+        RNG's loop runs once per block instead of once per period (4× faster noisy batches, bench/)."""
+        return jax.vmap(lambda i: self.noise(key, k0 + i))(jnp.arange(n, dtype=jnp.asarray(k0).dtype))
+
     def measure(self, x: State, key: Array) -> State:
+        """The measurement of x with the noise drawn from ``key``."""
+        return self.measure_with(x, jax.random.normal(key, (4, 3), dtype=x.p.dtype) if self.noisy else None)
+
+    def measure_with(self, x: State, n: Array | None) -> State:
+        """The measurement of x with given standard-normal draws ``n`` (4, 3) (ignored when not :attr:`noisy`)."""
         if self.biased:
-            x = State(p=x.p + self.bias_p, v=x.v + self.bias_v, R=x.R @ self.R_bias, omega=x.omega, Omega=x.Omega)
+            R = x.R @ self.R_bias
+            x = State(p=x.p + self.bias_p, v=x.v + self.bias_v, R=R, omega=x.omega, Omega=x.Omega)
         if not self.noisy:
             return State(p=x.p, v=x.v, R=x.R, omega=x.omega + self.gyro_bias, Omega=x.Omega)
-        n = jax.random.normal(key, (4, 3), dtype=x.p.dtype)
         return State(
             p=x.p + self.sigma_p * n[0],
             v=x.v + self.sigma_v * n[1],
@@ -328,13 +344,25 @@ def init_carry(controller: Controller, trajectory: Any, x0: State, key: Array, p
 
 
 def control_period(
-    carry: Carry, controller: Controller, plant: Plant, trajectory: Any, timing: Timing, n_total: Array
+    carry: Carry,
+    controller: Controller,
+    plant: Plant,
+    trajectory: Any,
+    timing: Timing,
+    n_total: Array,
+    noise: Array | None = None,
 ) -> tuple[Carry, dict[str, Any]]:
-    """One control period: measure, control, integrate ``n_sub`` physics steps, check. Returns the record."""
+    """One control period: measure, control, integrate ``n_sub`` physics steps, check. Returns the record.
+
+    ``noise``: this period's sensor draws ``plant.sensors.noise(carry.key, carry.k)`` if the caller drew them
+    ahead (:func:`scan_periods`); drawn here otherwise.
+    """
     dt_c = timing.control_dt
     t = carry.k * dt_c
     ref = trajectory(t)
-    x_meas = plant.sensors.measure(carry.x, jax.random.fold_in(carry.key, carry.k))
+    if noise is None and plant.sensors.noisy:
+        noise = plant.sensors.noise(carry.key, carry.k)
+    x_meas = plant.sensors.measure_with(carry.x, noise)
     sensor = carry.sensor
     if plant.faults.sensors_on:
         x_meas, sensor = plant.faults.sensors.apply(carry.k, t, x_meas, carry.sensor)
@@ -386,11 +414,44 @@ def advance(
     """Run ``n`` control periods with ``lax.scan`` (pure; jit/vmap/grad friendly)."""
     n_total = jnp.asarray(timing.n_steps)
 
-    def step(c: Carry, _: None) -> tuple[Carry, dict[str, Any] | None]:
-        c2, rec = control_period(c, controller, plant, trajectory, timing, n_total)
+    def step(c: Carry, noise: Array | None) -> tuple[Carry, dict[str, Any] | None]:
+        c2, rec = control_period(c, controller, plant, trajectory, timing, n_total, noise)
         return c2, (rec if record else None)
 
-    return jax.lax.scan(step, carry, None, length=n, unroll=SCAN_UNROLL)
+    return scan_periods(step, carry, n, plant.sensors)
+
+
+def scan_periods(
+    step: Callable[[Any, Array | None], tuple[Any, Any]],
+    init: Any,
+    n: int,
+    sensors: Sensors,
+    carry_of: Callable[[Any], Carry] = lambda c: c,
+) -> tuple[Any, Any]:
+    """``lax.scan`` of ``step(c, noise) -> (c, y)`` over n control periods (``carry_of(c)`` is the sim Carry).
+
+    With noisy sensors the draws of :data:`NOISE_BLOCK` periods are made at once (:meth:`Sensors.noise_block`,
+    the same numbers as one draw per period) and scanned over; otherwise ``noise`` is None.
+    """
+    if not sensors.noisy:
+        return jax.lax.scan(lambda c, _: step(c, None), init, None, length=n, unroll=SCAN_UNROLL)
+
+    def block(m: int) -> Callable[[Any, None], tuple[Any, Any]]:
+        def run(c: Any, _: None) -> tuple[Any, Any]:
+            sc = carry_of(c)
+            return jax.lax.scan(step, c, sensors.noise_block(sc.key, sc.k, m), unroll=SCAN_UNROLL)
+
+        return run
+
+    n_blocks, rest = divmod(n, NOISE_BLOCK)
+    c, parts = init, []
+    if n_blocks:
+        c, ys = jax.lax.scan(block(NOISE_BLOCK), c, None, length=n_blocks)
+        parts.append(jax.tree_util.tree_map(lambda a: a.reshape(n_blocks * NOISE_BLOCK, *a.shape[2:]), ys))
+    if rest:
+        c, ys = block(rest)(c, None)
+        parts.append(ys)
+    return c, jax.tree_util.tree_map(lambda *a: jnp.concatenate(a), *parts)
 
 
 def rollout(
@@ -529,10 +590,10 @@ def rollout_metrics(
     t1s = jnp.asarray([b for _, b in phases])
     lo, hi = plant.params.omega_min, plant.params.omega_max
 
-    def step(c: tuple[Carry, RunningMetrics], _: None) -> tuple[tuple[Carry, RunningMetrics], None]:
+    def step(c: tuple[Carry, RunningMetrics], noise: Array | None) -> tuple[tuple[Carry, RunningMetrics], None]:
         carry, acc = c
         live = (carry.status == ExitStatus.RUNNING) & (carry.k < n_total)
-        new, rec = control_period(carry, controller, plant, trajectory, timing, n_total)
+        new, rec = control_period(carry, controller, plant, trajectory, timing, n_total, noise)
         t, x, ref, cmd = rec["t"], rec["x"], rec["ref"], rec["cmd"]
         R_goal = ref.R if ref.attitude_only else cmd.R_c
         e_att = so3.geodesic_angle(R_goal, x.R)
@@ -541,5 +602,5 @@ def rollout_metrics(
         return (new, acc.add(mask, x.p - ref.p, e_att, sat)), None
 
     init = (init_carry(controller, trajectory, x0, key, plant), RunningMetrics.zeros(len(phases)))
-    (carry, acc), _ = jax.lax.scan(step, init, None, length=timing.n_steps, unroll=SCAN_UNROLL)
+    (carry, acc), _ = scan_periods(step, init, timing.n_steps, plant.sensors, lambda c: c[0])
     return finished(carry), acc.summary(timing.control_dt)
