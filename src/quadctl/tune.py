@@ -610,10 +610,8 @@ def value_and_grad(
 
     ``mode="forward"`` pushes one tangent per dimension through the run (``jax.jacfwd``: cost ≈ (d + 1) forward
     runs vectorised, memory independent of the run length). ``"reverse"`` is ``jax.value_and_grad`` (cost ≈ 3
-    runs, memory O(√n) with the checkpointed blocks), but the shared mixer's reverse-mode derivative is NaN when a
-    roll/pitch torque command is exactly zero (``model.mix``: ``S / max(span, 1e-300)`` in the unselected branch
-    of a ``where``), which happens at every start from rest; forward mode selects tangents instead of multiplying
-    cotangents and stays finite.
+    runs, memory O(√n) with the checkpointed blocks). Both are finite from rest: the mixer's zero-torque branch
+    is guarded (``tests/test_model.py``).
     """
     if mode == "reverse":
         return jax.jit(jax.value_and_grad(J))
