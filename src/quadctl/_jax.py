@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 import jax
+import jax.numpy as jnp
 
 _CONFIGURED = False
 
@@ -65,8 +66,6 @@ def pytree_dataclass(cls: type) -> type:
 
 
 def _small_reduce(op: Any, a: Any, axis: int, empty: Any) -> Any:
-    import jax.numpy as jnp
-
     a = jnp.moveaxis(jnp.asarray(a), axis, 0)
     if a.shape[0] == 0:
         return jnp.full(a.shape[1:], empty, a.dtype)
@@ -87,22 +86,16 @@ def small_sum(a: Any, axis: int = 0) -> Any:
 
 def small_max(a: Any, axis: int = 0) -> Any:
     """``jnp.max(a, axis)`` over a small, static, non-empty axis as a chain of maxima (see :func:`small_sum`)."""
-    import jax.numpy as jnp
-
     return _small_reduce(jnp.maximum, a, axis, -jnp.inf)
 
 
 def small_min(a: Any, axis: int = 0) -> Any:
     """``jnp.min(a, axis)`` over a small, static, non-empty axis (see :func:`small_sum`)."""
-    import jax.numpy as jnp
-
     return _small_reduce(jnp.minimum, a, axis, jnp.inf)
 
 
 def small_norm(v: Any) -> Any:
     """Euclidean norm over the last (small) axis, ``jnp.linalg.norm(v, axis=-1)`` without a reduction kernel."""
-    import jax.numpy as jnp
-
     v = jnp.asarray(v)
     return jnp.sqrt(small_sum(v * v, axis=-1))
 
@@ -111,8 +104,6 @@ def all_finite(*trees: Any) -> Any:
     """True when every entry of every leaf is finite, as one fused expression: ``x · 0`` is NaN exactly when x is
     NaN or ±inf, so the sum of those products is finite exactly when all entries are."""
     import jax
-    import jax.numpy as jnp
-
     total = 0.0
     for leaf in jax.tree_util.tree_leaves(trees):
         leaf = jnp.asarray(leaf)
