@@ -103,7 +103,6 @@ def small_norm(v: Any) -> Any:
 def all_finite(*trees: Any) -> Any:
     """True when every entry of every leaf is finite, as one fused expression: ``x · 0`` is NaN exactly when x is
     NaN or ±inf, so the sum of those products is finite exactly when all entries are."""
-    import jax
     total = 0.0
     for leaf in jax.tree_util.tree_leaves(trees):
         leaf = jnp.asarray(leaf)
