@@ -64,7 +64,6 @@ def pytree_dataclass(cls: type) -> type:
     return jax.tree_util.register_dataclass(cls, data_fields=data, meta_fields=meta)
 
 
-
 def _small_reduce(op: Any, a: Any, axis: int, empty: Any) -> Any:
     a = jnp.moveaxis(jnp.asarray(a), axis, 0)
     if a.shape[0] == 0:

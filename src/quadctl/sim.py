@@ -270,9 +270,7 @@ def check_state(x: State, crashed: Array) -> Array:
     """Exit status code of a new state (``ExitStatus.RUNNING`` if it is healthy)."""
     finite = all_finite(x)
     off = so3.orthogonality_error(x.R) > SO3_TOLERANCE
-    big = (
-        (small_norm(x.p) > MAX_DISTANCE) | (small_norm(x.v) > MAX_SPEED) | (small_norm(x.omega) > MAX_RATE)
-    )
+    big = (small_norm(x.p) > MAX_DISTANCE) | (small_norm(x.v) > MAX_SPEED) | (small_norm(x.omega) > MAX_RATE)
     return jnp.select(
         [~finite, off, big, crashed],
         [ExitStatus.NAN, ExitStatus.LEFT_SO3, ExitStatus.DIVERGED, ExitStatus.CRASHED],
