@@ -214,6 +214,8 @@ def main() -> None:
         return
     print("peers (same run):")
     for k, v in p.items():
+        if k.endswith("flops_per_step"):
+            continue
         print(f"  {k:40s} {v / 1e3:10.1f} k steps/s")
     if "crazyflow_1" in p:
         print(f"ratio quadctl / crazyflow, one vehicle: {one['steps_per_s'] / p['crazyflow_1']:.2f}")
@@ -221,6 +223,17 @@ def main() -> None:
         key = f"crazyflow_{r['n']}"
         if key in p:
             print(f"ratio quadctl / crazyflow, N = {r['n']}: {r['vehicle_steps_per_s'] / p[key]:.2f}")
+    if "crazyflow_flops_per_step" in p and "crazyflow_1000" in p:
+        cf = p["crazyflow_flops_per_step"]
+        ours = next((r for r in rows if r["n"] == 1000), None)
+        if ours is not None:
+            work = one["flops_per_step"] / cf
+            print(
+                f"work per step: quadctl ADSC {one['flops_per_step']:.0f} flops vs crazyflow {cf:.0f} flops "
+                f"({work:.1f}x); arithmetic throughput at N = 1000: quadctl "
+                f"{ours['vehicle_steps_per_s'] * one['flops_per_step'] / 1e9:.2f} GFLOP/s vs crazyflow "
+                f"{p['crazyflow_1000'] * cf / 1e9:.2f} GFLOP/s"
+            )
     if "rotorpy_1" in p:
         print(f"ratio quadctl / RotorPy, one vehicle: {one['steps_per_s'] / p['rotorpy_1']:.0f}")
 

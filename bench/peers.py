@@ -38,6 +38,25 @@ def crazyflow_rate(n: int, steps: int, repeats: int) -> float:
     return n * steps / statistics.median(times)
 
 
+def crazyflow_flops_per_step() -> float:
+    """XLA's flop count of one crazyflow step of one drone (a scan of length 1, compiled on its own)."""
+    import jax
+    import numpy as np
+    from crazyflow.control import Control
+    from crazyflow.sim import Sim
+
+    sim = Sim(n_worlds=1, n_drones=1, control=Control.state, freq=500, state_freq=500, attitude_freq=500, device="cpu")
+    sim.reset()
+    cmd = np.zeros((1, 1, 16))
+    cmd[..., 2] = 1.0
+    sim.state_control(cmd)
+    sim.step(1)
+    cost = sim._step.lower(sim.data, n_steps=1).compile().cost_analysis()
+    cost = cost[0] if isinstance(cost, list) else cost
+    jax.block_until_ready(sim.data)
+    return float(cost.get("flops", float("nan")))
+
+
 def rotorpy_rate(seconds: float) -> float:
     from rotorpy.controllers.quadrotor_control import SE3Control
     from rotorpy.environments import Environment
@@ -63,6 +82,10 @@ def main() -> None:
     for n in [int(s) for s in a.sizes.split(",")]:
         steps = 5000 if n <= 100 else (1000 if n <= 1000 else 250)
         out[f"crazyflow_{n}"] = crazyflow_rate(n, steps, reps)
+    try:
+        out["crazyflow_flops_per_step"] = crazyflow_flops_per_step()
+    except Exception as exc:  # report, do not hide
+        print(f"crazyflow flop count failed: {exc!r}")
     try:
         out["rotorpy_1"] = rotorpy_rate(2.0 if a.quick else 5.0)
     except Exception as exc:  # report, do not hide, a peer that fails
