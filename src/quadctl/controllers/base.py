@@ -126,10 +126,6 @@ def attitude_error_angle(R: Array, R_c: Array) -> Array:
 _Update = TypeVar("_Update", bound=Callable[..., tuple[Command, Any]])
 
 
-def _all_finite(*trees: Any) -> Array:
-    return all_finite(*trees)
-
-
 #: Reference fields a controller reads, by mode (``Reference.attitude_only``); the others are ignored.
 REFERENCE_FIELDS_USED = {False: ("p", "v", "a", "psi"), True: ("R", "omega")}
 
@@ -141,7 +137,7 @@ def reference_used(ref: Reference) -> tuple[Array, ...]:
 
 def inputs_valid(x: State, ref: Reference) -> Array:
     """True when every state entry and every used reference field (:func:`reference_used`) is finite."""
-    return _all_finite(x, reference_used(ref))
+    return all_finite(x, reference_used(ref))
 
 
 def safe_command(nominal: QuadrotorParams, internals: dict[str, Array]) -> Command:
