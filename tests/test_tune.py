@@ -114,6 +114,30 @@ def test_optuna_trials_in_parallel_on_a_local_cluster() -> None:
     assert r.evaluations == 6 and len(r.history) == 6 and r.best_cost <= r.default_cost
 
 
+@pytest.mark.parametrize("scheduler", ["serial", None])
+def test_optuna_trials_in_batches(scheduler: str | None) -> None:
+    """Batches of trials: the budget is met exactly (a short last batch is padded, so the batch objective always
+    sees trial_batch rows), and the study still improves the toy cost."""
+    names, seen = [f"x{i}" for i in range(9)], []
+
+    def batch(thetas: np.ndarray) -> np.ndarray:
+        seen.append(thetas.shape)
+        return np.array([toy(t) for t in thetas])
+
+    r = tune_optuna(toy, names, math.log(4), 22, trial_batch=4, batch_objective=batch, scheduler=scheduler, workers=2)
+    assert r.evaluations == len(r.history) == 22 and r.best_cost < r.default_cost - 0.3
+    if scheduler == "serial":  # the Dask tasks run in the workers' copies of the function
+        assert seen == [(4, 9)] * 6
+    with pytest.raises(ConfigError, match="--trial-batch"):
+        tune_optuna(toy, names, 1.0, 3, trial_batch=0)
+
+
+def test_batched_costs_equal_one_trial_at_a_time(problem) -> None:
+    rng = np.random.default_rng(2)
+    thetas = rng.uniform(-0.5, 0.5, (3, len(problem.space)))
+    np.testing.assert_allclose(problem.costs(thetas), [problem.cost(t) for t in thetas], rtol=1e-10)
+
+
 def test_projected_adam_on_a_toy_cost() -> None:
     names = [f"x{i}" for i in range(9)]
     far = jnp.asarray(np.where(np.arange(9) == 0, 5.0, TARGET))  # x0's optimum lies outside the box
@@ -170,3 +194,28 @@ def test_every_registered_controllers_own_gains_pass_the_gains_file_check(paper_
     assert str(gain_range("yaw_weight")) == "(0, 1]" and gain_range("centres").holds([-3.0, 3.0])
     with pytest.raises(ConfigError, match=r"g\.toml: gains\.K_Iv = -0\.5: must be in \[0, ∞\) for pid"):
         check_gains("pid", {"K_Iv": -0.5}, "g.toml")
+
+
+def test_noisy_cost_draws_the_same_noise_as_the_simulator() -> None:
+    """rollout_cost draws a block's sensor noise at once: its position IAE equals the one recomputed from the
+    records of sim.rollout (noise drawn in sim's own blocks) on a noisy plant."""
+    import dataclasses
+
+    import jax
+
+    from quadctl import sim
+    from quadctl.scenarios import load_scenario
+    from quadctl.tune import SMOOTH_EPS, CostWeights, rollout_cost
+
+    sc = load_scenario("hover").with_options(duration=0.3)
+    plant = dataclasses.replace(sc.plant, sensors=sim.Sensors.make(sigma_p=0.02, sigma_gyro=0.02))
+    ctrl = make_controller("lee", sc.nominal)
+    key = jax.random.PRNGKey(5)
+    terms = rollout_cost(ctrl, plant, sc.trajectory, sc.x0, key, sc.timing, CostWeights())
+    _, rec = sim.rollout(ctrl, plant, sc.trajectory, sc.x0, key, sc.timing)
+    e = np.asarray(rec["x"].p) - np.asarray(rec["ref"].p)
+    e_p = np.sqrt((e * e).sum(axis=1) + SMOOTH_EPS**2) - SMOOTH_EPS
+    iae_p = float((e_p * sc.timing.control_dt).sum())
+    assert float(terms["iae_p"]) == pytest.approx(iae_p, rel=1e-12)
+    quiet = rollout_cost(ctrl, sc.plant, sc.trajectory, sc.x0, key, sc.timing, CostWeights())
+    assert abs(float(quiet["iae_p"]) - iae_p) > 1e-6  # the noise reaches the cost

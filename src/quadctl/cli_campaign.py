@@ -132,6 +132,14 @@ def register(subparsers: Any) -> None:
     p.add_argument("--sampler", choices=("tpe", "cmaes"), default="tpe", help="Optuna sampler (default: tpe)")
     p.add_argument("--plants", type=int, default=8, metavar="K", help="sampled plants (default: %(default)s)")
     p.add_argument(
+        "--trial-batch",
+        type=int,
+        default=1,
+        metavar="B",
+        help="Optuna trials flown together as one batch of B × K vehicles (faster on long scenarios; default: "
+        "%(default)s, one at a time)",
+    )
+    p.add_argument(
         "--validate",
         type=int,
         default=0,
@@ -358,6 +366,7 @@ def cmd_tune(args: argparse.Namespace, out: TextIO) -> int:
         learning_rate=args.lr,
         grad_mode=args.grad_mode,
         sampler=args.sampler,
+        trial_batch=args.trial_batch,
     )
     methods = ("optuna", "grad") if args.method == "compare" else (args.method,)
     results = {}

@@ -39,7 +39,7 @@ import time
 import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from functools import partial
+from functools import cached_property, partial
 from pathlib import Path
 from typing import Any
 
@@ -367,8 +367,9 @@ def rollout_cost(
     """The cost terms of one closed-loop run (pure; ``vmap``/``grad`` friendly) and their total ``cost``.
 
     The run is ``sim.control_period`` under a two-level ``lax.scan``: blocks of ⌈√n⌉ periods, each block
-    ``jax.checkpoint``-ed, so reverse mode stores O(√n) carries. Terms: ``iae_p`` [m s], ``iae_att`` [rad s],
-    ``effort`` [s], ``sat_fraction``, ``failed`` (1.0 if the run did not complete), ``cost``.
+    ``jax.checkpoint``-ed, so reverse mode stores O(√n) carries; a noisy block draws its sensor noise at once.
+    Terms: ``iae_p`` [m s], ``iae_att`` [rad s], ``effort`` [s], ``sat_fraction``, ``failed`` (1.0 if the run
+    did not complete), ``cost``.
     """
     n_total = jnp.asarray(timing.n_steps)
     dt_c = timing.control_dt
@@ -379,10 +380,10 @@ def rollout_cost(
     lo, hi = plant.params.omega_min, plant.params.omega_max
     eps = SMOOTH_EPS
 
-    def step(c: tuple[sim.Carry, jax.Array], _: None) -> tuple[tuple[sim.Carry, jax.Array], None]:
+    def step(c: tuple[sim.Carry, jax.Array], noise: jax.Array | None) -> tuple[tuple[sim.Carry, jax.Array], None]:
         carry, acc = c
         live = (carry.k < n_total).astype(acc.dtype)
-        new, rec = sim.control_period(carry, controller, plant, trajectory, timing, n_total)
+        new, rec = sim.control_period(carry, controller, plant, trajectory, timing, n_total, noise)
         x, ref, cmd = rec["x"], rec["ref"], rec["cmd"]
         e = x.p - ref.p
         e_p = jnp.sqrt(jnp.sum(e * e) + eps * eps) - eps
@@ -396,7 +397,11 @@ def rollout_cost(
 
     @jax.checkpoint
     def run_block(c: tuple[sim.Carry, jax.Array]) -> tuple[sim.Carry, jax.Array]:
-        return jax.lax.scan(step, c, None, length=block)[0]
+        if not plant.sensors.noisy:
+            return jax.lax.scan(step, c, None, length=block)[0]
+        # the block's sensor draws at once: the same numbers as one draw per period, without the RNG's loop
+        # running once per period (sim.scan_periods)
+        return jax.lax.scan(step, c, plant.sensors.noise_block(c[0].key, c[0].k, block))[0]
 
     def outer(c: tuple[sim.Carry, jax.Array], _: None) -> tuple[tuple[sim.Carry, jax.Array], None]:
         return run_block(c), None
@@ -575,6 +580,27 @@ class TuneProblem:
     def cost(self, theta: Any) -> float:
         return self.terms(theta)["cost"]
 
+    def costs(self, thetas: Any) -> np.ndarray:
+        """J at each row of ``thetas`` (k, d), the k trials × K plants flown as one batch of k·K vehicles: the same
+        values as k calls of :meth:`cost` (to rounding) at the batched engine's throughput, the trials split over
+        the host's devices (:mod:`quadctl.batch`). One compilation per k."""
+        from quadctl.batch import _pad, _shard
+
+        th = jnp.asarray(np.atleast_2d(np.asarray(thetas, dtype=float)))
+        k = th.shape[0]
+        devices = jax.devices()[: min(len(jax.devices()), k)]
+        n_pad = -k % len(devices)
+        return np.asarray(self._costs_jit(_shard(_pad(th, n_pad), devices)))[:k]
+
+    @cached_property
+    def _costs_jit(self) -> Callable[[jax.Array], jax.Array]:
+        args = self._args()
+
+        def J(theta: jax.Array) -> jax.Array:
+            return _mean_cost(self._controller(theta), *args)["cost"]
+
+        return jax.jit(jax.vmap(J))
+
     def value_and_grad(self, mode: str = "forward") -> Callable[[jax.Array], tuple[jax.Array, jax.Array]]:
         """A jitted θ ↦ (J(θ), dJ/dθ) by forward (default) or reverse mode (see :func:`value_and_grad`)."""
         plants, traj, x0s, keys, timing, weights = self._args()
@@ -657,6 +683,16 @@ def _evaluate_plan(plan: dict[str, Any], theta: list[float]) -> float:
     return _problem_from_plan(plan).cost(np.asarray(theta))
 
 
+def _evaluate_plan_batch(plan: dict[str, Any], thetas: Any) -> np.ndarray:
+    """Dask task: the costs of a problem (rebuilt once per worker) at the rows of Θ, as one batch."""
+    return _problem_from_plan(plan).costs(np.asarray(thetas))
+
+
+def _each(objective: Callable[[np.ndarray], float], thetas: Any) -> np.ndarray:
+    """``objective`` at each row of Θ, one by one."""
+    return np.array([float(objective(np.asarray(t, dtype=float))) for t in np.asarray(thetas, dtype=float)])
+
+
 # ------------------------------------------------------------------------------------------------------------
 # Optimisers
 # ------------------------------------------------------------------------------------------------------------
@@ -707,19 +743,28 @@ def tune_optuna(
     study_name: str = "quadctl",
     scheduler: str | None = "serial",
     workers: int | None = None,
+    trial_batch: int = 1,
+    batch_objective: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> TuneResult:
     """Minimise ``objective(θ)`` over θ ∈ [−bound, bound]^d (d = len(names)) with ``budget`` Optuna trials.
 
     θ = 0 (the defaults) is enqueued as the first trial of a new study. ``storage``: an SQLite file; an existing
     study of the same name continues (only the missing trials are run). ``scheduler``: ``"serial"`` (in this
     process), ``None`` (an embedded LocalCluster with ``workers`` workers) or a Dask scheduler address; with
-    Dask, one trial per worker is in flight (``objective`` must be picklable).
+    Dask, one batch per worker is in flight (the objectives must be picklable).
+
+    ``trial_batch``: trials asked for (and told) together; ``batch_objective(Θ) -> J`` evaluates the rows of Θ
+    (k, d) at once (e.g. :meth:`TuneProblem.costs`, one batched simulation) and always gets ``trial_batch`` rows,
+    a short last batch padded with its last row, so that it compiles once. Without it the rows go to
+    ``objective`` one by one.
     """
     import optuna
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     if budget < 1:
         raise ConfigError("--budget", budget, "must be ≥ 1")
+    if trial_batch < 1:
+        raise ConfigError("--trial-batch", trial_batch, "must be ≥ 1")
     if sampler == "tpe":
         smp: Any = optuna.samplers.TPESampler(
             seed=seed, multivariate=True, constant_liar=True, n_startup_trials=max(2, min(10, budget // 3))
@@ -741,6 +786,7 @@ def tune_optuna(
     if not study.get_trials(deepcopy=False):
         study.enqueue_trial({n: 1.0 for n in names})
     dists = {n: optuna.distributions.FloatDistribution(math.exp(-bound), math.exp(bound), log=True) for n in names}
+    evaluate: Callable[[Any], Any] = batch_objective if batch_objective is not None else partial(_each, objective)
 
     def n_complete() -> int:
         return len(study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,)))
@@ -748,16 +794,25 @@ def tune_optuna(
     def theta_of(trial: Any) -> np.ndarray:
         return np.log(np.array([trial.params[n] for n in names], dtype=float))
 
+    def ask(n: int) -> tuple[list[Any], list[list[float]]]:
+        trials = [study.ask(dists) for _ in range(n)]
+        rows = [theta_of(t).tolist() for t in trials]
+        if batch_objective is not None:
+            rows += [rows[-1]] * (trial_batch - n)
+        return trials, rows
+
+    def tell(trials: list[Any], values: Any) -> None:
+        for trial, v in zip(trials, np.asarray(values, dtype=float).ravel(), strict=False):
+            ok = math.isfinite(float(v))
+            study.tell(trial, float(v) if ok else None, state=None if ok else TrialState.FAIL)
+
     t0 = time.perf_counter()
     ran = 0
     if scheduler == "serial":
-        while n_complete() < budget:
-            trial = study.ask(dists)
-            value = float(objective(theta_of(trial)))
-            study.tell(
-                trial, value if math.isfinite(value) else None, state=None if math.isfinite(value) else TrialState.FAIL
-            )
-            ran += 1
+        while (todo := budget - n_complete()) > 0:
+            trials, rows = ask(min(trial_batch, todo))
+            tell(trials, evaluate(np.asarray(rows)))
+            ran += len(trials)
     else:
         from distributed import as_completed
 
@@ -765,29 +820,26 @@ def tune_optuna(
         try:
             width = max(1, sum(client.nthreads().values()))
             todo = budget - n_complete()
-            pending: dict[Any, Any] = {}
+            pending: dict[Any, list[Any]] = {}
             ac = as_completed()
-            while len(pending) < min(width, todo):
-                trial = study.ask(dists)
-                fut = client.submit(objective, theta_of(trial).tolist(), pure=False)
-                pending[fut] = trial
+            submitted = 0
+
+            def submit() -> None:
+                nonlocal submitted
+                trials, rows = ask(min(trial_batch, todo - submitted))
+                fut = client.submit(evaluate, np.asarray(rows), pure=False)
+                pending[fut] = trials
                 ac.add(fut)
-            submitted = len(pending)
+                submitted += len(trials)
+
+            while len(pending) < width and submitted < todo:
+                submit()
             for fut in ac:
-                trial = pending.pop(fut)
-                value = float(fut.result())
-                study.tell(
-                    trial,
-                    value if math.isfinite(value) else None,
-                    state=None if math.isfinite(value) else TrialState.FAIL,
-                )
-                ran += 1
+                trials = pending.pop(fut)
+                tell(trials, fut.result())
+                ran += len(trials)
                 if submitted < todo:
-                    trial = study.ask(dists)
-                    nf = client.submit(objective, theta_of(trial).tolist(), pure=False)
-                    pending[nf] = trial
-                    ac.add(nf)
-                    submitted += 1
+                    submit()
         finally:
             client.close()
             if cluster is not None:
@@ -877,13 +929,17 @@ def tune(
     learning_rate: float = 0.05,
     grad_mode: str = "forward",
     objective: Callable[[Any], Any] | None = None,
+    trial_batch: int = 1,
 ) -> TuneResult:
     """Tune ``controller`` on ``scenario`` with ``method`` (``"optuna"`` or ``"grad"``) and write the gains file.
 
     ``out``: the gains TOML (default ``tuned-CONTROLLER.toml``); the Optuna study goes to ``storage`` (default
     ``OUT.db``). ``objective`` replaces the simulated cost by any θ ↦ J(θ) (written with ``jax.numpy`` for the
-    gradient method), for tests and experiments; the plants are then not simulated.
+    gradient method), for tests and experiments; the plants are then not simulated. ``trial_batch``: Optuna
+    trials flown together as one batch of trials × plants (:meth:`TuneProblem.costs`; 1: one trial at a time).
     """
+    if trial_batch < 1:
+        raise ConfigError("--trial-batch", trial_batch, "must be ≥ 1")
     problem = TuneProblem.make(
         controller,
         scenario,
@@ -901,6 +957,7 @@ def tune(
         if storage is None:
             storage = out.with_suffix(".db")
         fn: Any = objective if objective is not None else partial(_evaluate_plan, problem.plan())
+        batched = partial(_evaluate_plan_batch, problem.plan()) if objective is None and trial_batch > 1 else None
         sc_name = problem.campaign.scenario.name
         result = tune_optuna(
             fn,
@@ -913,6 +970,8 @@ def tune(
             study_name=f"{controller}-{sc_name}-{sampler}-s{seed}-K{plants}",
             scheduler=scheduler,
             workers=workers,
+            trial_batch=trial_batch,
+            batch_objective=batched,
         )
     elif method == "grad":
         vg = value_and_grad(objective, grad_mode) if objective is not None else problem.value_and_grad(grad_mode)
@@ -931,6 +990,7 @@ def tune(
         cost=result.best_cost,
         default_cost=result.default_cost,
         simulated_steps=budget * problem.steps_per_evaluation if objective is None else None,
+        **({"trial_batch": trial_batch} if method == "optuna" and trial_batch > 1 else {}),
     )
     extra = {**result.extra, "steps_per_evaluation": problem.steps_per_evaluation}
     return dataclasses.replace(result, path=path, extra=extra)

@@ -26,17 +26,21 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from quadctl.errors import ConfigError
 from quadctl.experiments.common import Entry, GainsFile, RunBar
 from quadctl.experiments.table4 import Table4Experiment, run_table4
 
 __all__ = [
+    "FOLDERS",
     "HELD_OUT",
     "HELD_OUT_TERMS",
     "METHOD",
+    "MISSION_TUNING_SCENARIO",
     "PLANTS",
     "SAMPLER",
     "SEED",
     "TRADE_RISE",
+    "TRIAL_BATCH",
     "TUNED_CONTROLLERS",
     "TUNED_SUFFIX",
     "TUNING_SCENARIO",
@@ -53,8 +57,15 @@ __all__ = [
 
 #: The Table-4 controllers that get the equal budget (ADSC and the three matched baselines).
 TUNED_CONTROLLERS = ("adsc", "pid", "pid-euler", "lee")
-#: The scenario every controller is tuned on.
+#: The scenario every controller is tuned on for the Table-4 comparison (files in this folder).
 TUNING_SCENARIO = "paper-table4"
+#: The scenario of the mission comparison's tuning (files in the sub-folder ``mission/``).
+MISSION_TUNING_SCENARIO = "paper-mission"
+#: The sub-folder of the gains files tuned on each scenario.
+FOLDERS = {TUNING_SCENARIO: "", MISSION_TUNING_SCENARIO: "mission"}
+#: Optuna trials flown together per scenario (:meth:`quadctl.tune.TuneProblem.costs`): one at a time for the short
+#: Table-4 runs (how the shipped files were made), 16 × 8 plants = 128 vehicles per batch for the 62 s mission.
+TRIAL_BATCH = {TUNING_SCENARIO: 1, MISSION_TUNING_SCENARIO: 16}
 #: Tuning method and Optuna sampler.
 METHOD = "optuna"
 SAMPLER = "tpe"
@@ -73,18 +84,31 @@ TRADE_RISE = 0.01
 _NAMES = {"adsc": "ADSC", "pid": "the quaternion PID", "pid-euler": "the Euler PID", "lee": "Lee"}
 
 
-def tuned_dir() -> Path:
-    """The folder of the shipped gains files."""
-    return Path(str(resources.files(__name__)))
+def _check_scenario(scenario: str) -> str:
+    if scenario not in FOLDERS:
+        raise ConfigError("--scenario", scenario, f"must be one of {', '.join(FOLDERS)}")
+    return scenario
+
+
+def tuned_dir(scenario: str = TUNING_SCENARIO) -> Path:
+    """The folder of the shipped gains files tuned on ``scenario`` (:data:`FOLDERS`)."""
+    return Path(str(resources.files(__name__))) / FOLDERS[_check_scenario(scenario)]
 
 
 def load_tuned(
-    controllers: Sequence[str] = TUNED_CONTROLLERS, folder: str | Path | None = None
+    controllers: Sequence[str] = TUNED_CONTROLLERS,
+    folder: str | Path | None = None,
+    scenario: str = TUNING_SCENARIO,
 ) -> dict[str, GainsFile]:
-    """The tuned gains files of ``controllers`` (from ``folder``, default the shipped ones), checked: each file
-    must say it is for its controller (``controller = NAME``) and hold valid gains for it."""
-    base = Path(folder) if folder is not None else tuned_dir()
-    return {c: GainsFile.read(base / f"{c}.toml", c) for c in controllers}
+    """The tuned gains files of ``controllers`` (from ``folder``, default the shipped ones of ``scenario``),
+    checked: each file must say it is for its controller (``controller = NAME``), hold valid gains for it and
+    have been tuned on ``scenario``."""
+    base = Path(folder) if folder is not None else tuned_dir(scenario)
+    files = {c: GainsFile.read(base / f"{c}.toml", c) for c in controllers}
+    for f in files.values():
+        if f.meta.get("scenario") != scenario:
+            raise ConfigError(f"{f.path}: scenario", f.meta.get("scenario"), f"must be {scenario} (the study read)")
+    return files
 
 
 #: The terms of the tuning cost recorded for the defaults and the tuned gains on the held-out plants: the cost,
@@ -99,6 +123,7 @@ def held_out_terms(
     plants: int = PLANTS,
     held_out: int = HELD_OUT,
     seed: int = SEED,
+    scenario: str = TUNING_SCENARIO,
 ) -> dict[str, float]:
     """The tuning-cost terms (:func:`quadctl.tune.rollout_cost`, means) of ``controller`` with ``gains`` (None: its
     defaults) on the held-out plants: samples ``plants … plants + held_out − 1`` of the tuning distributions."""
@@ -107,7 +132,7 @@ def held_out_terms(
     from quadctl.tune import TuneProblem
 
     problem = TuneProblem.make(
-        controller, TUNING_SCENARIO, plants=held_out, seed=seed, first_sample=plants, overrides=dict(gains or {})
+        controller, scenario, plants=held_out, seed=seed, first_sample=plants, overrides=dict(gains or {})
     )
     return problem.terms(np.zeros(len(problem.space)))
 
@@ -119,8 +144,9 @@ def score(path: str | Path, controller: str, held_out: int = HELD_OUT) -> dict[s
 
     gains, meta = read_gains_file(path)
     plants, seed = int(meta.get("plants", PLANTS)), int(meta.get("seed", SEED))
-    default = held_out_terms(controller, None, plants=plants, held_out=held_out, seed=seed)
-    tuned = held_out_terms(controller, gains, plants=plants, held_out=held_out, seed=seed)
+    at = dict(plants=plants, held_out=held_out, seed=seed, scenario=str(meta.get("scenario", TUNING_SCENARIO)))
+    default = held_out_terms(controller, None, **at)
+    tuned = held_out_terms(controller, gains, **at)
     meta = {k: v for k, v in meta.items() if not k.startswith("held_out_")}
     meta.update(held_out_plants=held_out, held_out_first_sample=plants)
     for k in HELD_OUT_TERMS:
@@ -143,17 +169,24 @@ def regenerate(
     scheduler: str | None = "serial",
     workers: int | None = None,
     log: Callable[[str], None] = print,
+    scenario: str = TUNING_SCENARIO,
+    trial_batch: int | None = None,
 ) -> dict[str, dict[str, Any]]:
-    """Tune every controller with the same ``budget`` of Optuna trials, write ``out/<controller>.toml`` and
-    :func:`score` it on the held-out plants.
+    """Tune every controller on ``scenario`` with the same ``budget`` of Optuna trials, write
+    ``out/<controller>.toml`` and :func:`score` it on the held-out plants.
 
     ``storage``: folder of the Optuna SQLite studies (default a temporary one; give one to resume an interrupted
-    run). Returns, per controller, the metadata written (costs, simulated steps) and the wall time.
+    run). ``trial_batch``: trials flown together (default :data:`TRIAL_BATCH` of the scenario). Returns, per
+    controller, the metadata written (costs, simulated steps) and the wall time.
     """
     import quadctl
     from quadctl.tune import RANGE_FACTOR, read_gains_file, tune, write_gains
 
-    dest = Path(out) if out is not None else tuned_dir()
+    dest = Path(out) if out is not None else tuned_dir(scenario)
+    batch = TRIAL_BATCH[_check_scenario(scenario)] if trial_batch is None else trial_batch
+    flags = ("" if scenario == TUNING_SCENARIO else f" --scenario {scenario}") + (
+        "" if batch == TRIAL_BATCH[scenario] else f" --trial-batch {batch}"
+    )
     summary: dict[str, dict[str, Any]] = {}
     with tempfile.TemporaryDirectory() as tmp:
         studies = Path(storage) if storage is not None else Path(tmp)
@@ -161,10 +194,13 @@ def regenerate(
         for c in controllers:
             t0 = time.perf_counter()
             path = dest / f"{c}.toml"
-            log(f"tuning {c}: {METHOD}-{SAMPLER}, budget {budget}, {plants} plants of {TUNING_SCENARIO}, seed {seed}")
+            log(
+                f"tuning {c}: {METHOD}-{SAMPLER}, budget {budget}, {plants} plants of {scenario}, seed {seed}, "
+                f"{batch} trials per batch"
+            )
             result = tune(
                 c,
-                TUNING_SCENARIO,
+                scenario,
                 budget,
                 METHOD,
                 path,
@@ -174,6 +210,7 @@ def regenerate(
                 storage=studies / f"{c}.db",
                 scheduler=scheduler,
                 workers=workers,
+                trial_batch=batch,
             )
             gains, meta = read_gains_file(path)
             meta.update(
@@ -181,7 +218,7 @@ def regenerate(
                 range_factor=RANGE_FACTOR,
                 steps_per_evaluation=result.extra["steps_per_evaluation"],
                 quadctl=quadctl.__version__,
-                regenerate=f"python -m quadctl.experiments.tuned --budget {budget}",
+                regenerate=f"python -m quadctl.experiments.tuned --budget {budget}{flags}",
             )
             write_gains(path, gains, **meta)
             meta = score(path, c, held_out)
@@ -195,9 +232,10 @@ def rescore(
     folder: str | Path | None = None,
     held_out: int = HELD_OUT,
     log: Callable[[str], None] = print,
+    scenario: str = TUNING_SCENARIO,
 ) -> dict[str, dict[str, Any]]:
     """:func:`score` the existing files again (no tuning): after a change of the simulator or of the held-out set."""
-    base = Path(folder) if folder is not None else tuned_dir()
+    base = Path(folder) if folder is not None else tuned_dir(scenario)
     out = {}
     for c in controllers:
         out[c] = score(base / f"{c}.toml", c, held_out)

@@ -8,15 +8,34 @@ import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
-from quadctl.experiments.tuned import HELD_OUT, PLANTS, SEED, TUNED_CONTROLLERS, TUNING_SCENARIO, regenerate, rescore
+from quadctl.experiments.tuned import (
+    FOLDERS,
+    HELD_OUT,
+    PLANTS,
+    SEED,
+    TRIAL_BATCH,
+    TUNED_CONTROLLERS,
+    TUNING_SCENARIO,
+    regenerate,
+    rescore,
+)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     p = argparse.ArgumentParser(
         prog="python -m quadctl.experiments.tuned",
-        description=f"Tune {', '.join(TUNED_CONTROLLERS)} on {TUNING_SCENARIO} with the same budget of Optuna TPE "
+        description=f"Tune {', '.join(TUNED_CONTROLLERS)} on one scenario with the same budget of Optuna TPE "
         "trials, plants and seed, score each on held-out plants and write <controller>.toml (default: the shipped "
-        "folder quadctl/experiments/tuned/).",
+        "folder of the scenario, quadctl/experiments/tuned/ for paper-table4, tuned/mission/ for paper-mission).",
+    )
+    p.add_argument(
+        "--scenario", choices=tuple(FOLDERS), default=TUNING_SCENARIO, help="tuning scenario (default: %(default)s)"
+    )
+    p.add_argument(
+        "--trial-batch",
+        type=int,
+        metavar="B",
+        help="trials flown together (default: " + ", ".join(f"{b} for {s}" for s, b in TRIAL_BATCH.items()) + ")",
     )
     p.add_argument("--budget", type=int, metavar="N", help="Optuna trials per controller (required unless --rescore)")
     p.add_argument(
@@ -39,7 +58,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=".*triangle inequality", category=UserWarning)
         if args.rescore:
-            rescore(args.controller or TUNED_CONTROLLERS, args.out, args.held_out, log=log)
+            rescore(args.controller or TUNED_CONTROLLERS, args.out, args.held_out, log=log, scenario=args.scenario)
             return 0
         regenerate(
             args.budget,
@@ -52,6 +71,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             scheduler=None if args.scheduler == "local" else args.scheduler,
             workers=args.workers,
             log=log,
+            scenario=args.scenario,
+            trial_batch=args.trial_batch,
         )
     return 0
 
