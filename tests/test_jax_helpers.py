@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import quadctl  # noqa: F401  (float64)
-from quadctl._jax import all_finite, small_max, small_min, small_norm, small_sum
+from quadctl._jax import all_finite, all_finite_once, once, small_max, small_min, small_norm, small_sum
 
 
 @pytest.mark.parametrize("shape, axis", [((7, 3), 0), ((3, 7), 1), ((4, 3, 3), -1), ((5,), 0), ((2, 4, 6), 1)])
@@ -32,16 +32,25 @@ def test_small_max_gradient_picks_the_largest_entry() -> None:
     np.testing.assert_array_equal(jax.grad(small_max)(a), [0.0, 1.0, 0.0, 0.0])
 
 
+@pytest.mark.parametrize("test", [all_finite, all_finite_once, jax.jit(all_finite_once)])
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
-def test_all_finite_catches_each_non_finite_entry(bad: float) -> None:
+def test_all_finite_catches_each_non_finite_entry(bad: float, test) -> None:
     tree = {"a": np.ones((3, 3)), "b": np.zeros(4), "k": np.arange(3)}
-    assert bool(all_finite(tree))
+    assert bool(test(tree))
     for name, shape in (("a", (3, 3)), ("b", (4,))):
         for i in range(int(np.prod(shape))):
             t = {k: np.array(v, dtype=v.dtype) for k, v in tree.items()}
             t[name].reshape(-1)[i] = bad
-            assert not bool(all_finite(t)), (name, i)
+            assert not bool(test(t)), (name, i)
 
 
-def test_all_finite_is_not_fooled_by_huge_finite_values() -> None:
-    assert bool(all_finite(np.full(9, 1e308)))
+@pytest.mark.parametrize("test", [all_finite, all_finite_once])
+def test_all_finite_is_not_fooled_by_huge_finite_values(test) -> None:
+    assert bool(test(np.full(9, 1e308)))
+    assert bool(test(np.arange(3)))  # no float leaf: nothing to test
+
+
+def test_once_passes_a_flag_through_unchanged_under_vmap() -> None:
+    flags = np.array([True, False, True, False])
+    np.testing.assert_array_equal(jax.jit(jax.vmap(once))(flags), flags)
+    assert bool(once(True)) and not bool(once(np.False_))

@@ -108,3 +108,30 @@ def all_finite(*trees: Any) -> Any:
         if leaf.size and jnp.issubdtype(leaf.dtype, jnp.inexact):
             total = total + small_sum(leaf.reshape(-1) * 0.0)
     return jnp.isfinite(total)
+
+
+def all_finite_once(*trees: Any) -> Any:
+    """:func:`all_finite` computed once, for a flag that gates many values (``jnp.where(flag, a, b)`` over whole
+    states): the test is a dot product of the ``x · 0`` terms with ones.
+
+    XLA fuses a cheap elementwise producer into each of its consumers and recomputes it per element there, so
+    the fused sum of :func:`all_finite`, broadcast into the selects over a state, is recomputed for every entry
+    selected. A dot is not fused into its consumers: it is computed once per vehicle (Lee's closed loop 1.7×
+    faster with its input guard on this, bench/README.md).
+    """
+    terms = [
+        jnp.asarray(leaf).reshape(-1) * 0.0
+        for leaf in jax.tree_util.tree_leaves(trees)
+        if jnp.asarray(leaf).size and jnp.issubdtype(jnp.asarray(leaf).dtype, jnp.inexact)
+    ]
+    if not terms:
+        return jnp.asarray(True)
+    v = jnp.concatenate(terms)
+    return jnp.isfinite(v @ jnp.ones(v.shape[0], v.dtype))
+
+
+def once(flag: Any) -> Any:
+    """A boolean scalar computed once per vehicle, for a flag that gates a whole state (see :func:`all_finite_once`):
+    passed through a dot product, which XLA does not fuse into (and recompute inside) each of its consumers."""
+    v = jnp.stack([jnp.asarray(flag).astype(jnp.float64), *([jnp.zeros(())] * 7)])
+    return (v @ jnp.ones(8)) > 0.5

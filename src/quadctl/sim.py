@@ -28,7 +28,7 @@ from jax import Array
 from scipy.spatial.transform import Rotation
 
 from quadctl import model, so3
-from quadctl._jax import all_finite, pytree_dataclass, small_max, small_norm, static
+from quadctl._jax import all_finite, once, pytree_dataclass, small_max, small_norm, static
 from quadctl.controllers.base import Controller
 from quadctl.disturbances import Disturbances, Forcing
 from quadctl.errors import ConfigError, require
@@ -377,7 +377,7 @@ def control_period(
         x_new, crashed = jax.lax.fori_loop(0, timing.n_sub, body, (carry.x, jnp.asarray(False)))
     running = (carry.status == ExitStatus.RUNNING) & (carry.k < n_total)
     status_new = check_state(x_new, crashed)
-    ok = running & (status_new == ExitStatus.RUNNING)
+    ok = once(running & (status_new == ExitStatus.RUNNING))
     keep = lambda new, old: jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), new, old)  # noqa: E731
     status = jnp.where(running & (status_new != ExitStatus.RUNNING), status_new, carry.status)
     t_event = jnp.where(running & (status_new != ExitStatus.RUNNING), t + dt_c, carry.t_event)

@@ -33,6 +33,7 @@ accepts, as does a campaign (``controllers = [{ name = "adsc", gains = "FILE" }]
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import math
 import time
@@ -959,6 +960,9 @@ def tune(
         fn: Any = objective if objective is not None else partial(_evaluate_plan, problem.plan())
         batched = partial(_evaluate_plan_batch, problem.plan()) if objective is None and trial_batch > 1 else None
         sc_name = problem.campaign.scenario.name
+        # the study's name carries a digest of the problem (scenario, plant distributions, plants, weights, box,
+        # starting gains): resuming from a storage that holds a study of another problem starts a new study
+        digest = hashlib.sha256(json.dumps(problem.plan(), sort_keys=True).encode()).hexdigest()[:10]
         result = tune_optuna(
             fn,
             names,
@@ -967,7 +971,7 @@ def tune(
             sampler=sampler,
             seed=seed,
             storage=storage,
-            study_name=f"{controller}-{sc_name}-{sampler}-s{seed}-K{plants}",
+            study_name=f"{controller}-{sc_name}-{sampler}-s{seed}-K{plants}-{digest}",
             scheduler=scheduler,
             workers=workers,
             trial_batch=trial_batch,

@@ -33,7 +33,7 @@ import jax.numpy as jnp
 from jax import Array
 
 from quadctl import model, so3
-from quadctl._jax import all_finite, pytree_dataclass, small_norm, small_sum
+from quadctl._jax import all_finite_once, pytree_dataclass, small_norm, small_sum
 from quadctl.model import QuadrotorParams, State
 from quadctl.trajectory import Reference
 
@@ -136,8 +136,9 @@ def reference_used(ref: Reference) -> tuple[Array, ...]:
 
 
 def inputs_valid(x: State, ref: Reference) -> Array:
-    """True when every state entry and every used reference field (:func:`reference_used`) is finite."""
-    return all_finite(x, reference_used(ref))
+    """True when every state entry and every used reference field (:func:`reference_used`) is finite (computed once:
+    it gates every input and output of the law, :func:`quadctl._jax.all_finite_once`)."""
+    return all_finite_once(x, reference_used(ref))
 
 
 def safe_command(nominal: QuadrotorParams, internals: dict[str, Array]) -> Command:
@@ -161,7 +162,9 @@ def guard_inputs(update: _Update) -> _Update:
     the command and next state are replaced by :func:`safe_command` and the unchanged state unless both inputs and
     command are finite. Adds ``internals["input_valid"]`` and ``internals["fallback"]`` (1.0 / 0.0).
 
-    Cost: 5–7 % of the flops of a closed-loop control period (ADSC, Lee, PID). Only the rotor command is checked
+    Cost: 5–7 % of the flops of a closed-loop control period (ADSC, Lee, PID). The two validity flags are computed
+    once (:func:`quadctl._jax.all_finite_once`): as fused sums XLA recomputed them inside every select they gate,
+    and the guard made Lee's batched closed loop 1.7× and the PID's 1.5× slower. Only the rotor command is checked
     on the way out; checking the logged internals or the next state as well would keep XLA from dropping unused
     internals and fusing the state update (≈ 20–40 % more work per period).
     """
@@ -189,7 +192,7 @@ def guard_inputs(update: _Update) -> _Update:
         used = REFERENCE_FIELDS_USED[ref.attitude_only]
         ref_in = dataclasses.replace(ref, **{n: jnp.where(valid, getattr(ref, n), benign_ref[n]) for n in used})
         cmd, new = update(self, x_in, ref_in, cstate, dt)
-        ok = valid & all_finite(cmd.omega_cmd)
+        ok = valid & all_finite_once(cmd.omega_cmd)
         safe = safe_command(nominal, cmd.internals)
         pick = lambda a, b: jnp.where(ok, a, b)  # noqa: E731
         cmd = jax.tree_util.tree_map(pick, cmd, safe)
