@@ -1,11 +1,14 @@
-"""The "Equal-budget tuned" section of the report: the shipped tuned gains files (one per Table-4 controller, the
-same budget for each), the section's numbers are those of runs with those gains, and its sentence follows them."""
+"""The two "Equal-budget tuned" sections of the report (Table 4 and the mission): the shipped tuned gains files
+(one per controller and tuning scenario, the same budget for each), the sections' numbers are those of runs with
+those gains, and their sentences follow them."""
 
 from __future__ import annotations
 
 import csv
+import dataclasses
 import html
 import io
+import json
 import math
 import tomllib
 from pathlib import Path
@@ -13,17 +16,24 @@ from pathlib import Path
 import pytest
 from experiments_quick import quick_reproduction
 
+from quadctl.errors import ConfigError
 from quadctl.experiments.common import Entry, run_entry
-from quadctl.experiments.report import Reproduction
+from quadctl.experiments.mission import QUICK_DURATION as MISSION_QUICK
+from quadctl.experiments.report import Reproduction, summary_text
 from quadctl.experiments.table4 import QUICK_DURATION, TABLE4_CASES, share_structure
 from quadctl.experiments.tuned import (
     _NAMES,
+    FOLDERS,
+    MISSION_TUNING_SCENARIO,
     TUNED_CONTROLLERS,
     TUNING_SCENARIO,
     load_tuned,
+    noise_check_sensors,
+    study_uncertainty,
     tuned_dir,
 )
 from quadctl.scenarios import load_scenario
+from quadctl.tune import DEFAULT_UNCERTAINTY
 
 pytestmark = pytest.mark.filterwarnings("ignore:.*triangle inequality:UserWarning")
 
@@ -36,22 +46,35 @@ def quick_report(tmp_path_factory: pytest.TempPathFactory) -> Reproduction:
     return quick_reproduction(tmp_path_factory)
 
 
-def test_every_table4_controller_ships_gains_tuned_on_the_same_budget() -> None:
-    files = load_tuned()  # checked for their controller: names, shapes, ranges
+@pytest.mark.parametrize("scenario", [TUNING_SCENARIO, MISSION_TUNING_SCENARIO])
+def test_every_controller_ships_gains_tuned_on_the_same_budget(scenario: str) -> None:
+    files = load_tuned(scenario=scenario)  # checked for their controller and scenario: names, shapes, ranges
     assert list(files) == list(TUNED_CONTROLLERS) == ["adsc", "pid", "pid-euler", "lee"]
     keys = ("scenario", "method", "budget", "plants", "seed", "simulated_steps", "held_out_plants")
     budgets = {tuple(f.meta[k] for k in keys) for f in files.values()}
     assert len(budgets) == 1  # equal budget, plants, seed, method, held-out set
-    ((scenario, method, budget, plants, _, steps, _),) = budgets
-    assert scenario == TUNING_SCENARIO and method == "optuna-tpe"
-    assert steps == budget * plants * load_scenario(TUNING_SCENARIO).timing.n_steps
+    assert len({f.meta.get("trial_batch", 1) for f in files.values()}) == 1
+    for f in files.values():  # the plant distributions the study says it used (the Table-4 files predate the key)
+        assert json.loads(f.meta.get("uncertainty", json.dumps(DEFAULT_UNCERTAINTY))) == study_uncertainty(scenario)
+    ((scen, method, budget, plants, _, steps, _),) = budgets
+    assert scen == scenario and method == "optuna-tpe"
+    assert steps == budget * plants * load_scenario(scenario).timing.n_steps
     for f in files.values():
         for key in ("cost", "default_cost", "held_out_cost", "held_out_default_cost"):
             assert math.isfinite(f.meta[key]), key
         assert f.meta["cost"] <= f.meta["default_cost"]  # trial 0 is the defaults: the best is no worse
     pyproject = tomllib.loads((ROOT / "pyproject.toml").read_text(encoding="utf-8"))
-    assert "experiments/tuned/*.toml" in pyproject["tool"]["setuptools"]["package-data"]["quadctl"]
-    assert sorted(p.name for p in tuned_dir().glob("*.toml")) == sorted(f"{c}.toml" for c in TUNED_CONTROLLERS)
+    folder = "experiments/tuned/" + (FOLDERS[scenario] + "/" if FOLDERS[scenario] else "")
+    assert f"{folder}*.toml" in pyproject["tool"]["setuptools"]["package-data"]["quadctl"]
+    names = sorted(p.name for p in tuned_dir(scenario).glob("*.toml"))
+    assert names == sorted(f"{c}.toml" for c in TUNED_CONTROLLERS)
+
+
+def test_gains_tuned_on_another_scenario_are_refused() -> None:
+    with pytest.raises(ConfigError, match=r"adsc.toml: scenario = 'paper-table4': must be paper-mission"):
+        load_tuned(["adsc"], folder=tuned_dir(TUNING_SCENARIO), scenario=MISSION_TUNING_SCENARIO)
+    with pytest.raises(ConfigError, match="--scenario"):
+        tuned_dir("hover")
 
 
 def test_the_section_reports_runs_with_the_tuned_gains(quick_report: Reproduction) -> None:
@@ -76,7 +99,7 @@ def test_the_section_reports_runs_with_the_tuned_gains(quick_report: Reproductio
 def test_the_section_and_its_sentence_follow_the_numbers(quick_report: Reproduction) -> None:
     tt = quick_report.tuned
     text = quick_report.report.read_text(encoding="utf-8")
-    assert "<h2>Equal-budget tuned</h2>" in text
+    assert "<h2>Equal-budget tuned: Table 4</h2>" in text
     b = tt.budget()
     assert b["equal"] and f"{b['budget']} trials of {b['plants']} sampled plants each" in text
     assert f"({b['simulated_steps']} simulated vehicle-steps per controller)" in text
@@ -91,3 +114,45 @@ def test_the_section_and_its_sentence_follow_the_numbers(quick_report: Reproduct
     for k in TUNED_CONTROLLERS:  # the mean change of each controller, as printed
         mean = sum(tt.iae(c.scenario, k, True) / tt.iae(c.scenario, k, False) for c in TABLE4_CASES) / 4 - 1
         assert f"{100 * mean:+.1f} % ({_NAMES[k]})" in reading
+
+
+def test_the_mission_section_reports_runs_with_the_mission_tuned_gains(quick_report: Reproduction) -> None:
+    tm = quick_report.tuned_mission
+    assert tm is not None and tm.completed and tm.budget()["scenario"] == MISSION_TUNING_SCENARIO
+    rows = list(csv.DictReader(io.StringIO((quick_report.out / "mission_tuned.csv").read_text(encoding="utf-8"))))
+    phases = quick_report.mission.phases()
+    assert [(r["phase"], r["controller"]) for r in rows] == [(p, k) for p in phases for k in TUNED_CONTROLLERS]
+    for r in rows:
+        assert float(r["ep_rms_tuned_m"]) != float(r["ep_rms_default_m"])
+    # the defaults are the reproduction's own mission runs; pid-euler, not in it, is flown with its registry gains
+    for k in ("adsc", "lee", "pid"):
+        assert tm.metrics(k, tuned=False) == quick_report.mission.metrics[k]
+    sc = load_scenario("paper-mission").with_options(duration=MISSION_QUICK, seed=quick_report.seed)
+    noisy = dataclasses.replace(sc, plant=dataclasses.replace(sc.plant, sensors=noise_check_sensors()))
+    for k, tuned, scen in (("pid", True, sc), ("pid-euler", False, sc), ("adsc", True, noisy)):
+        gains = dict(load_tuned([k], scenario=MISSION_TUNING_SCENARIO)[k].gains) if tuned else {}
+        result = run_entry(scen, Entry("x", k, "x", gains))
+        assert result.metrics()["total"]["pos.norm.rms"] == tm.rms(k, tuned, noisy=scen is noisy)
+    for k in TUNED_CONTROLLERS:  # the noise reaches every run of the noisy check
+        for tuned in (False, True):
+            assert tm.rms(k, tuned, noisy=True) != tm.rms(k, tuned)
+
+
+def test_the_mission_section_and_its_sentence_follow_the_numbers(quick_report: Reproduction) -> None:
+    tm = quick_report.tuned_mission
+    text = quick_report.report.read_text(encoding="utf-8")
+    assert "<h2>Equal-budget tuned: mission</h2>" in text and "tuned/mission/*.toml" in text
+    assert "pid-euler, not in the mission table, is flown" in text
+    reading = tm.reading()
+    assert f'<p class="reading">{html.escape(reading, quote=False)}</p>' in text
+    order = sorted(TUNED_CONTROLLERS, key=lambda k: tm.rms(k, True))
+    w, r = order[:2]
+    margin = 100 * (tm.rms(r, True) / tm.rms(w, True) - 1)
+    assert f"{_NAMES[w]} has the lowest RMS ‖e_p‖ over the mission, {tm.rms(w, True):.3f} m, {margin:.1f} %" in reading
+    for k in TUNED_CONTROLLERS:
+        assert f"{100 * (tm.rms(k, True) / tm.rms(k, False) - 1):+.1f} % ({_NAMES[k]})" in reading
+    noisy = min(TUNED_CONTROLLERS, key=lambda k: tm.rms(k, True, noisy=True))
+    assert f"after tuning is {_NAMES[noisy]}'s, {tm.rms(noisy, True, noisy=True):.3f} m" in reading
+    assert "<b>Noisy check:</b>" in text
+    summary = summary_text(quick_report)
+    assert "Mission, equal-budget tuned" in summary and f"{tm.rms(w, False):.3f} / {tm.rms(w, True):.3f}" in summary

@@ -42,6 +42,7 @@ FIGURES = {
 }
 TABLES = {
     "mission_errors.csv",
+    "mission_tuned.csv",
     "table4_runs.csv",
     "table4_paper_style.csv",
     "table4_fair.csv",

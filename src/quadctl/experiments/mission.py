@@ -9,6 +9,7 @@ per phase; the figures are made by :mod:`quadctl.experiments.plots`.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +28,7 @@ from quadctl.experiments.common import (
 )
 from quadctl.results import SimResult
 from quadctl.scenarios import Scenario, load_scenario
+from quadctl.sim import Sensors
 
 __all__ = [
     "MISSION_ENTRIES",
@@ -113,11 +115,15 @@ def run_mission(
     bar: RunBar | None = None,
     entries: Sequence[Entry] = MISSION_ENTRIES,
     gains: Mapping[str, GainsFile] | None = None,
+    sensors: Sensors | None = None,
 ) -> MissionExperiment:
     """Fly the mission with each entry (``quick``: the first :data:`QUICK_DURATION` seconds only); ``gains``:
-    gains files by controller name, laid over the entries of that controller (:func:`apply_gains`)."""
+    gains files by controller name, laid over the entries of that controller (:func:`apply_gains`); ``sensors``:
+    the sensors of the true plant instead of the scenario's (noise-free)."""
     entries = apply_gains(entries, gains)
     sc = load_scenario(MISSION_SCENARIO).with_options(duration=QUICK_DURATION if quick else None, seed=seed)
+    if sensors is not None:
+        sc = dataclasses.replace(sc, plant=dataclasses.replace(sc.plant, sensors=sensors))
     metrics: dict[str, dict[str, dict[str, float]]] = {}
     traces: dict[str, Trace] = {}
     for e in entries:

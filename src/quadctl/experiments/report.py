@@ -16,7 +16,7 @@ import io
 import math
 import time
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -37,7 +37,15 @@ from quadctl.experiments.mission import MISSION_ENTRIES, MissionExperiment, run_
 from quadctl.experiments.reading import honest_reading
 from quadctl.experiments.table4 import FAIR_KEYS, PAPER_STYLE_KEYS, TABLE4_CASES, TABLE4_ENTRIES, Table4Experiment
 from quadctl.experiments.testbed_exp import TESTBED_SCENARIO, TestbedExperiment, default_entries, run_testbed
-from quadctl.experiments.tuned import TUNED_CONTROLLERS, TunedTable4, run_tuned_table4
+from quadctl.experiments.tuned import (
+    NOISE_CHECK,
+    TUNED_CONTROLLERS,
+    TunedMission,
+    TunedTable4,
+    mission_runs,
+    run_tuned_mission,
+    run_tuned_table4,
+)
 from quadctl.scenarios import load_scenario
 
 __all__ = [
@@ -84,6 +92,7 @@ class Reproduction:
     wall_s : wall time [s]
     gains : the gains files laid over the experiments' entries, by controller (``--gains``; empty: registry gains)
     tuned : Table 4 with the equal-budget tuned gains beside the Table-4 gains (None where Table 4 did not run)
+    tuned_mission : the mission with the mission-tuned gains beside the default gains (None where it did not run)
     """
 
     out: Path
@@ -98,11 +107,12 @@ class Reproduction:
     wall_s: float = 0.0
     gains: dict[str, GainsFile] = field(default_factory=dict)
     tuned: TunedTable4 | None = None
+    tuned_mission: TunedMission | None = None
 
     @property
     def completed(self) -> bool:
         """Whether every run reached its end."""
-        exps = [e for e in (self.mission, self.table4, self.testbed, self.tuned) if e is not None]
+        exps = [e for e in (self.mission, self.table4, self.testbed, self.tuned, self.tuned_mission) if e is not None]
         return all(e.completed for e in exps)
 
     @property
@@ -174,7 +184,7 @@ def reproduce(
     ``quick`` shortens every run (tests and smoke checks; the numbers are then not the paper's experiment).
     ``gains``: gains files (``quadctl tune``), each laid over every entry of the controller it names, wherever it
     appears; they are checked before anything runs (:func:`read_gains_files`) and listed in the report with their
-    contents and SHA-256. Table 4 is also flown with the shipped equal-budget tuned gains
+    contents and SHA-256. The mission and Table 4 are also flown with the shipped equal-budget tuned gains of each
     (:mod:`quadctl.experiments.tuned`). Writes into ``out``: the PNG figures, the CSV tables and ``report.html``
     (last). Returns what was done.
     """
@@ -185,7 +195,7 @@ def reproduce(
     todo = [only] if only else list(EXPERIMENTS)
     files_in = read_gains_files(gains, todo)
     n_runs = {
-        "mission": len(MISSION_ENTRIES),
+        "mission": len(MISSION_ENTRIES) + mission_runs([e.key for e in MISSION_ENTRIES]),
         "table4": (len(TABLE4_ENTRIES) + len(TUNED_CONTROLLERS)) * len(TABLE4_CASES),
         "testbed": _TESTBED_RUNS,
     }
@@ -195,6 +205,7 @@ def reproduce(
         warnings.filterwarnings("ignore", message=".*triangle inequality", category=UserWarning)
         try:
             mission = run_mission(seed, quick, bar, gains=files_in) if "mission" in todo else None
+            tuned_mission = run_tuned_mission(mission, seed, quick, bar) if mission is not None else None
             table = t4.run_table4(seed, quick, bar, gains=files_in) if "table4" in todo else None
             tuned = run_tuned_table4(table, seed, quick, bar) if table is not None else None
             testbed = run_testbed(seed, quick, bar, gains=files_in) if "testbed" in todo else None
@@ -210,6 +221,7 @@ def reproduce(
         testbed=testbed,
         gains=files_in,
         tuned=tuned,
+        tuned_mission=tuned_mission,
     )
     reading = honest_reading(mission, table, testbed)
     files: list[Path] = []
@@ -232,6 +244,7 @@ def reproduce(
         wall_s=wall,
         gains=files_in,
         tuned=tuned,
+        tuned_mission=tuned_mission,
     )
     files.append(write_atomic(out / "report.html", _html(rep, figures)))
     return rep
@@ -302,6 +315,8 @@ def _tables(rep: Reproduction) -> dict[str, str]:
     out: dict[str, str] = {}
     if rep.mission is not None:
         out["mission_errors.csv"] = to_csv(rep.mission.rows())
+    if rep.tuned_mission is not None:
+        out["mission_tuned.csv"] = to_csv(rep.tuned_mission.rows())
     if rep.table4 is not None:
         out["table4_runs.csv"] = to_csv(rep.table4.rows())
         out["table4_paper_style.csv"] = to_csv(rep.table4.comparison(PAPER_STYLE_KEYS))
@@ -344,6 +359,21 @@ def summary_text(rep: Reproduction) -> str:
             q = rep.mission.metrics[e.key]
             rows.append([e.key] + [f"{q[p]['pos.norm.rms']:.3f} / {q[p]['pos.norm.max']:.3f}" for p in phases])
         parts.append("Mission: RMS / max ‖e_p‖ [m]\n" + _text_table(["controller", *phases], rows))
+    if rep.tuned_mission is not None:
+        tm = rep.tuned_mission
+        phases = [p for p in ("hover", "path", "total") if all(p in tm.metrics(k, True) for k in tm.controllers)]
+        rows = [
+            [k]
+            + [f"{tm.rms(k, False, p):.3f} / {tm.rms(k, True, p):.3f}" for p in phases]
+            + [f"{tm.rms(k, False, noisy=True):.3f} / {tm.rms(k, True, noisy=True):.3f}"]
+            for k in tm.controllers
+        ]
+        parts.append(
+            "Mission, equal-budget tuned: RMS ‖e_p‖ [m], default / tuned (and the whole flight with sensor noise)\n"
+            + _text_table(["controller", *phases, "total, noisy"], rows)
+            + "\n"
+            + tm.reading()
+        )
     if rep.table4 is not None:
         for title, keys in (("paper-style", PAPER_STYLE_KEYS), ("fair (matched bandwidth)", FAIR_KEYS)):
             rows = [
@@ -584,16 +614,11 @@ def _gains_html(rep: Reproduction) -> str:
     )
 
 
-def _tuned_html(tt: TunedTable4, overridden: Sequence[str]) -> str:
+def _tuning_record_html(files: Mapping[str, GainsFile]) -> str:
+    """The tuning record of equal-budget gains files: budget, costs default → tuned, and the files themselves."""
     from quadctl.tune import CostWeights
 
     w = CostWeights()
-    ctrls = tt.controllers
-    head = ["case", *(f"{k} {which}" for k in ctrls for which in ("Table-4 gains", "tuned")), "lowest (tuned)"]
-    rows = []
-    for c in tt.base.cases:
-        best = min(ctrls, key=lambda k: tt.iae(c.scenario, k, True))
-        rows.append([c.label, *(_num(tt.iae(c.scenario, k, t)) for k in ctrls for t in (False, True)), best])
 
     def cost(meta: Any, key: str) -> str:
         v = meta.get(key)
@@ -610,6 +635,7 @@ def _tuned_html(tt: TunedTable4, overridden: Sequence[str]) -> str:
             f.sha256[:12],
             str(f.meta.get("method", "—")),
             str(f.meta.get("budget", "—")),
+            str(f.meta.get("trial_batch", 1)),
             str(f.meta.get("simulated_steps", "—")),
             f"{cost(f.meta, 'default_cost')} → {cost(f.meta, 'cost')}",
             f"{cost(f.meta, 'held_out_default_cost')} → {cost(f.meta, 'held_out_cost')}",
@@ -617,33 +643,14 @@ def _tuned_html(tt: TunedTable4, overridden: Sequence[str]) -> str:
             f"{pct(f.meta, 'held_out_default_sat_fraction')} → {pct(f.meta, 'held_out_sat_fraction')}",
             str(f.meta.get("held_out_plants", "—")),
         ]
-        for k, f in tt.files.items()
+        for k, f in files.items()
     ]
-    b = tt.budget()
-    note = (
-        f' <span class="note">For {", ".join(overridden)} the "Table-4 gains" are those of the --gains file.</span>'
-        if overridden
-        else ""
-    )
-    files = "".join(
+    texts = "".join(
         f"<h3><code>{_e(f.path.name)}</code> ({_e(k)}, SHA-256 {_e(f.sha256)})</h3><pre>{_e(f.text)}</pre>"
-        for k, f in tt.files.items()
+        for k, f in files.items()
     )
     return (
-        "<h2>Equal-budget tuned</h2>"
-        f"<p>Every controller of the fair Table-4 comparison ({_e(', '.join(ctrls))}) was tuned by "
-        f"<code>quadctl tune</code> with the same budget: scenario <code>{_e(b['scenario'])}</code>, method "
-        f"{_e(b['method'])}, {_e(b['budget'])} trials of {_e(b['plants'])} sampled plants each "
-        f"({_e(b['simulated_steps'])} simulated vehicle-steps per controller), seed {_e(b['seed'])}"
-        + ("" if b["equal"] else " — <b>the files do not all record the same budget</b>")
-        + ". The gains ship with quadctl (<code>quadctl/experiments/tuned/*.toml</code>, regenerated by "
-        "<code>python -m quadctl.experiments.tuned --budget N</code>) and are flown here on the four cases; "
-        "IAE_geo in deg·s (table4_tuned.csv)."
-        + note
-        + "</p>"
-        + _table(head, rows)
-        + f'<p class="reading">{_e(tt.reading())}</p>'
-        + "<p><b>Tuning record</b> (from the files; default → tuned. Cost = the tuning cost of quadctl.tune with "
+        "<p><b>Tuning record</b> (from the files; default → tuned. Cost = the tuning cost of quadctl.tune with "
         f"its default weights, ({w.w_p:g} ∫‖e_p‖ dt + {w.w_att:g} ∫|θ_att| dt + {w.w_u:g} effort)/T + "
         f"{w.w_sat:g} · saturated fraction + {w.w_fail:g} · [failed], on the tuning plants and on held-out plants "
         "of the same distributions, with two of its terms on the held-out plants).</p>"
@@ -654,6 +661,7 @@ def _tuned_html(tt: TunedTable4, overridden: Sequence[str]) -> str:
                 "SHA-256",
                 "method",
                 "trials",
+                "trials per batch",
                 "simulated steps",
                 "tuning cost",
                 "held-out cost",
@@ -664,8 +672,89 @@ def _tuned_html(tt: TunedTable4, overridden: Sequence[str]) -> str:
             meta_rows,
         )
         + "<details><summary>The tuned gains files</summary>"
-        + files
+        + texts
         + "</details>"
+    )
+
+
+def _budget_html(b: Mapping[str, Any], ctrls: Sequence[str], what: str, folder: str, flags: str) -> str:
+    """The sentences (HTML, no paragraph) saying what equal budget the gains files of a comparison had."""
+    return (
+        f"Every controller of the fair {what} comparison ({_e(', '.join(ctrls))}) was tuned by "
+        f"<code>quadctl tune</code> with the same budget: scenario <code>{_e(b['scenario'])}</code>, method "
+        f"{_e(b['method'])}, {_e(b['budget'])} trials of {_e(b['plants'])} sampled plants each "
+        f"({_e(b['simulated_steps'])} simulated vehicle-steps per controller), seed {_e(b['seed'])}"
+        + ("" if b["equal"] else " — <b>the files do not all record the same budget</b>")
+        + f". The gains ship with quadctl (<code>quadctl/experiments/{folder}*.toml</code>, regenerated by "
+        f"<code>python -m quadctl.experiments.tuned --budget N{flags}</code>)."
+    )
+
+
+def _overridden_note(overridden: Sequence[str], what: str) -> str:
+    if not overridden:
+        return ""
+    return f' <span class="note">For {", ".join(overridden)} the "{what}" are those of the --gains file.</span>'
+
+
+def _tuned_html(tt: TunedTable4, overridden: Sequence[str]) -> str:
+    ctrls = tt.controllers
+    head = ["case", *(f"{k} {which}" for k in ctrls for which in ("Table-4 gains", "tuned")), "lowest (tuned)"]
+    rows = []
+    for c in tt.base.cases:
+        best = min(ctrls, key=lambda k: tt.iae(c.scenario, k, True))
+        rows.append([c.label, *(_num(tt.iae(c.scenario, k, t)) for k in ctrls for t in (False, True)), best])
+    return (
+        "<h2>Equal-budget tuned: Table 4</h2>"
+        + "<p>"
+        + _budget_html(tt.budget(), ctrls, "Table-4", "tuned/", "")
+        + " They are flown here on the four cases; IAE_geo in deg·s (table4_tuned.csv)."
+        + _overridden_note(overridden, "Table-4 gains")
+        + "</p>"
+        + _table(head, rows)
+        + f'<p class="reading">{_e(tt.reading())}</p>'
+        + _tuning_record_html(tt.files)
+    )
+
+
+def _tuned_mission_html(tm: TunedMission, overridden: Sequence[str]) -> str:
+    ctrls, phases = tm.controllers, tm.base.phases()
+    head = ["phase", *(f"{k} {which}" for k in ctrls for which in ("default", "tuned")), "lowest (tuned)"]
+
+    def rows(noisy: bool) -> list[list[str]]:
+        out = []
+        for ph in phases:
+            if not all(ph in tm.metrics(k, t, noisy) for k in ctrls for t in (False, True)):
+                continue
+            best = min(ctrls, key=lambda k: tm.rms(k, True, ph, noisy))
+            out.append([ph, *(_num(tm.rms(k, t, ph, noisy), 3) for k in ctrls for t in (False, True)), best])
+        return out
+
+    status = "; ".join(f"{k}: {tm.status(k, True)}, with noise {tm.status(k, True, noisy=True)}" for k in ctrls)
+    n = NOISE_CHECK
+    extra = [k for k in ctrls if k not in tm.base.metrics]
+    also = (
+        f" ({', '.join(extra)}, not in the mission table, {'is' if len(extra) == 1 else 'are'} flown for this "
+        "with the registry gains)"
+        if extra
+        else ""
+    )
+    return (
+        "<h2>Equal-budget tuned: mission</h2>"
+        + "<p>"
+        + _budget_html(tm.budget(), ctrls, "mission", "tuned/mission/", f" --scenario {tm.budget()['scenario']}")
+        + " They are flown here on the mission above, beside the same controllers with their default gains"
+        + also
+        + "; RMS ‖e_p‖ [m] per phase (mission_tuned.csv)."
+        + _overridden_note(overridden, "default gains")
+        + "</p>"
+        + _table(head, rows(False))
+        + f"<p><b>Noisy check:</b> the same mission and gains with sensor noise σ_p = {n['sigma_p']:g} m, "
+        f"σ_v = {n['sigma_v']:g} m/s, σ_R = {n['sigma_R_deg']:g}°, σ_gyro = {n['sigma_gyro']:g} rad/s (the top of "
+        "the noise the mission's tuning plants had; the mission itself is noise-free). RMS ‖e_p‖ [m]:</p>"
+        + _table(head, rows(True))
+        + f'<p class="note">Tuned runs: {_e(status)}.</p>'
+        + f'<p class="reading">{_e(tm.reading())}</p>'
+        + _tuning_record_html(tm.files)
     )
 
 
@@ -763,6 +852,9 @@ def _html(rep: Reproduction, figures: list[tuple[str, str, bytes]]) -> str:
     parts.append(_gains_html(rep))
     if rep.mission is not None:
         parts += [_mission_html(rep.mission), figs(_MISSION_FIGURES)]
+    if rep.tuned_mission is not None:
+        tm = rep.tuned_mission
+        parts.append(_tuned_mission_html(tm, [c for c in tm.controllers if c in rep.gains]))
     if rep.table4 is not None:
         parts += [_table4_html(rep.table4), figs(_TABLE4_FIGURES)]
     if rep.tuned is not None:

@@ -1,22 +1,28 @@
-"""Equal-budget tuned gains of the Table-4 controllers, shipped as package data, and the script that makes them.
+"""Equal-budget tuned gains of the Table-4 and mission controllers, shipped as package data, and the script that
+makes them.
 
-Every controller of the Table-4 comparison (:data:`TUNED_CONTROLLERS`: ``adsc``, ``pid``, ``pid-euler``, ``lee``)
-is tuned by :func:`quadctl.tune.tune` with the same settings: scenario :data:`TUNING_SCENARIO`, Optuna TPE, the
-same ``budget`` of trials on the same :data:`PLANTS` sampled plants (so the same number of simulated vehicle-steps)
-and the same seed. Each result is scored on :data:`HELD_OUT` further plants of the same distributions (samples
-``PLANTS …``), and written to ``<controller>.toml`` in this folder with the budget and the held-out costs in its
-metadata. :func:`run_tuned_table4` flies these files on the four Table-4 cases beside the same controllers with
-their Table-4 gains (:class:`TunedTable4`); it is the "Equal-budget tuned" section of the reproduction report
-(:mod:`quadctl.experiments.report`).
+Every controller of the comparison (:data:`TUNED_CONTROLLERS`: ``adsc``, ``pid``, ``pid-euler``, ``lee``) is tuned
+by :func:`quadctl.tune.tune` with the same settings: one tuning scenario (:data:`TUNING_SCENARIO` for Table 4,
+:data:`MISSION_TUNING_SCENARIO` for the mission), Optuna TPE, the same ``budget`` of trials on the same
+:data:`PLANTS` sampled plants (so the same number of simulated vehicle-steps) and the same seed. Each result is
+scored on :data:`HELD_OUT` further plants of the same distributions (samples ``PLANTS …``), and written to
+``<controller>.toml`` in the scenario's folder (:data:`FOLDERS`: this one for Table 4, ``mission/`` for the
+mission) with the budget and the held-out costs in its metadata. :func:`run_tuned_table4` flies the Table-4 files
+on the four Table-4 cases beside the same controllers with their Table-4 gains (:class:`TunedTable4`), and
+:func:`run_tuned_mission` the mission files on the mission beside the default gains (:class:`TunedMission`); they
+are the two "Equal-budget tuned" sections of the reproduction report (:mod:`quadctl.experiments.report`).
 
-Regenerate (the shipped files: ``--budget 600``, about 31 min on a shared 2-core machine); ``--rescore`` only scores
-the existing files again::
+Regenerate (the shipped files: ``--budget 600``, about 31 min for Table 4 and 35 min for the mission, whose 62 s
+trials are flown 16 at a time as one batch, on a shared 2-core machine); ``--rescore`` only scores the existing
+files again::
 
     python -m quadctl.experiments.tuned --budget 600
+    python -m quadctl.experiments.tuned --budget 600 --scenario paper-mission
 """
 
 from __future__ import annotations
 
+import json
 import math
 import tempfile
 import time
@@ -28,6 +34,7 @@ from typing import Any
 
 from quadctl.errors import ConfigError
 from quadctl.experiments.common import Entry, GainsFile, RunBar
+from quadctl.experiments.mission import MissionExperiment, run_mission
 from quadctl.experiments.table4 import Table4Experiment, run_table4
 
 __all__ = [
@@ -35,7 +42,9 @@ __all__ = [
     "HELD_OUT",
     "HELD_OUT_TERMS",
     "METHOD",
+    "MISSION_METRIC",
     "MISSION_TUNING_SCENARIO",
+    "NOISE_CHECK",
     "PLANTS",
     "SAMPLER",
     "SEED",
@@ -44,15 +53,21 @@ __all__ = [
     "TUNED_CONTROLLERS",
     "TUNED_SUFFIX",
     "TUNING_SCENARIO",
+    "TunedMission",
     "TunedTable4",
     "held_out_terms",
     "load_tuned",
+    "mission_runs",
+    "noise_check_sensors",
     "regenerate",
     "rescore",
+    "run_tuned_mission",
     "run_tuned_table4",
     "score",
+    "study_uncertainty",
     "tuned_dir",
     "tuned_entries",
+    "tuning_budget",
 ]
 
 #: The Table-4 controllers that get the equal budget (ADSC and the three matched baselines).
@@ -63,6 +78,27 @@ TUNING_SCENARIO = "paper-table4"
 MISSION_TUNING_SCENARIO = "paper-mission"
 #: The sub-folder of the gains files tuned on each scenario.
 FOLDERS = {TUNING_SCENARIO: "", MISSION_TUNING_SCENARIO: "mission"}
+#: Sensor noise of the mission study's tuning and held-out plants, per sample uniform from zero to the levels of
+#: the fault matrix's "sensor noise" row (as in the shipped robustness campaign, campaign/examples/): without it
+#: high gain costs nothing in the tuning cost, and gains tuned on noise-free plants pushed to the edge of the box
+#: and flew the mission with that noise at 1.2 m RMS error (ADSC; 0.06 m with its default gains).
+MISSION_SENSOR_NOISE: dict[str, Any] = {
+    "sigma_p": {"dist": "uniform", "low": 0.0, "high": 0.02},
+    "sigma_v": {"dist": "uniform", "low": 0.0, "high": 0.05},
+    "sigma_R_deg": {"dist": "uniform", "low": 0.0, "high": 0.5},
+    "sigma_gyro": {"dist": "uniform", "low": 0.0, "high": 0.02},
+}
+
+
+def study_uncertainty(scenario: str) -> dict[str, Any]:
+    """The plant distributions of the tuning and held-out plants of ``scenario``'s study (campaign syntax):
+    :data:`quadctl.tune.DEFAULT_UNCERTAINTY`, with :data:`MISSION_SENSOR_NOISE` for the mission."""
+    from quadctl.tune import DEFAULT_UNCERTAINTY
+
+    extra = MISSION_SENSOR_NOISE if _check_scenario(scenario) == MISSION_TUNING_SCENARIO else {}
+    return {**DEFAULT_UNCERTAINTY, **extra}
+
+
 #: Optuna trials flown together per scenario (:meth:`quadctl.tune.TuneProblem.costs`): one at a time for the short
 #: Table-4 runs (how the shipped files were made), 16 × 8 plants = 128 vehicles per batch for the 62 s mission.
 TRIAL_BATCH = {TUNING_SCENARIO: 1, MISSION_TUNING_SCENARIO: 16}
@@ -132,7 +168,13 @@ def held_out_terms(
     from quadctl.tune import TuneProblem
 
     problem = TuneProblem.make(
-        controller, scenario, plants=held_out, seed=seed, first_sample=plants, overrides=dict(gains or {})
+        controller,
+        scenario,
+        plants=held_out,
+        seed=seed,
+        first_sample=plants,
+        overrides=dict(gains or {}),
+        uncertainty=study_uncertainty(scenario),
     )
     return problem.terms(np.zeros(len(problem.space)))
 
@@ -211,12 +253,14 @@ def regenerate(
                 scheduler=scheduler,
                 workers=workers,
                 trial_batch=batch,
+                uncertainty=study_uncertainty(scenario),
             )
             gains, meta = read_gains_file(path)
             meta.update(
                 sampler=SAMPLER,
                 range_factor=RANGE_FACTOR,
                 steps_per_evaluation=result.extra["steps_per_evaluation"],
+                uncertainty=json.dumps(study_uncertainty(scenario), sort_keys=True),
                 quadctl=quadctl.__version__,
                 regenerate=f"python -m quadctl.experiments.tuned --budget {budget}{flags}",
             )
@@ -271,6 +315,46 @@ def _span(vals: Sequence[float], fmt: str = "{:.1f}") -> str:
     return lo if lo == hi else f"{lo}–{hi}"
 
 
+def tuning_budget(files: Mapping[str, GainsFile]) -> dict[str, Any]:
+    """The tuning budget as the files record it; ``equal`` says whether every file has the same one."""
+    keys = ("scenario", "method", "budget", "plants", "seed", "simulated_steps")
+    seen = {k: sorted({str(f.meta.get(k)) for f in files.values()}) for k in keys}
+    first = next(iter(files.values())).meta
+    return {**{k: first.get(k) for k in keys}, "equal": all(len(v) == 1 for v in seen.values())}
+
+
+def _budget_phrase(b: Mapping[str, Any]) -> str:
+    """ "With an equal tuning budget (…)" from :func:`tuning_budget`."""
+    steps = b["simulated_steps"]
+    if not b["equal"]:
+        return "With tuning budgets that differ between the files (see the table below)"
+    return (
+        f"With an equal tuning budget ({b['budget']} {b['method']} trials, "
+        + (f"{float(steps) / 1e6:.1f} M simulated vehicle-steps " if steps is not None else "")
+        + f"per controller on {b['plants']} sampled plants of {b['scenario']})"
+    )
+
+
+def _held_out_best(files: Mapping[str, GainsFile]) -> list[str]:
+    """The sentence naming who is lowest on the tuner's own objective, the cost on the held-out plants."""
+    ctrls, held = list(files), {k: f.meta for k, f in files.items()}
+    if len(ctrls) < 2 or not all("held_out_cost" in m for m in held.values()):
+        return []
+    best = min(ctrls, key=lambda k: float(held[k]["held_out_cost"]))
+    return [
+        f"On the tuner's own objective, the tuning cost on {held[best].get('held_out_plants')} held-out "
+        f"plants, the lowest after tuning is {_name(best)}'s ({float(held[best]['held_out_cost']):.4f}, against "
+        + ", ".join(f"{float(held[k]['held_out_cost']):.4f} for {_name(k)}" for k in ctrls if k != best)
+        + ")."
+    ]
+
+
+def _not_lowered(files: Mapping[str, GainsFile]) -> list[str]:
+    """The sentence naming the controllers whose held-out tuning cost tuning did not lower (none: no sentence)."""
+    worse = [k for k, f in files.items() if not float(f.meta.get("held_out_improvement", 0.0)) > 0.0]
+    return ["Tuning did not lower the held-out tuning cost of " + " or ".join(map(_name, worse)) + "."] if worse else []
+
+
 @dataclass(frozen=True)
 class TunedTable4:
     """Table 4 flown by the equal-budget tuned controllers (``tuned``, entries ``CONTROLLER-tuned``) beside the
@@ -295,11 +379,8 @@ class TunedTable4:
         return self.base.runs[(scenario, controller)].iae_geo
 
     def budget(self) -> dict[str, Any]:
-        """The tuning budget as the files record it; ``equal`` says whether every file has the same one."""
-        keys = ("scenario", "method", "budget", "plants", "seed", "simulated_steps")
-        seen = {k: sorted({str(f.meta.get(k)) for f in self.files.values()}) for k in keys}
-        first = next(iter(self.files.values())).meta
-        return {**{k: first.get(k) for k in keys}, "equal": all(len(v) == 1 for v in seen.values())}
+        """The tuning budget as the files record it (:func:`tuning_budget`)."""
+        return tuning_budget(self.files)
 
     def rows(self) -> list[dict[str, Any]]:
         """One row per case and controller: IAE_geo and IAE_eul [deg s] with the Table-4 gains and tuned, the
@@ -331,14 +412,7 @@ class TunedTable4:
         and what the budget was."""
         cases, ctrls = self.base.cases, self.controllers
         b = self.budget()
-        steps = b["simulated_steps"]
-        head = (
-            f"With an equal tuning budget ({b['budget']} {b['method']} trials, "
-            + (f"{float(steps) / 1e6:.1f} M simulated vehicle-steps " if steps is not None else "")
-            + f"per controller on {b['plants']} sampled plants of {b['scenario']})"
-            if b["equal"]
-            else "With tuning budgets that differ between the files (see the table below)"
-        )
+        head = _budget_phrase(b)
 
         def ranked(c: Any, tuned: bool) -> list[str]:
             return sorted(ctrls, key=lambda k: self.iae(c.scenario, k, tuned))
@@ -392,15 +466,7 @@ class TunedTable4:
             + " on average over the cases."
         )
         held = {k: self.files[k].meta for k in ctrls}
-        if all("held_out_cost" in m for m in held.values()) and len(ctrls) > 1:
-            best = min(ctrls, key=lambda k: float(held[k]["held_out_cost"]))
-            s.append(
-                f"On the tuner's own objective, the tuning cost on {held[best].get('held_out_plants')} held-out "
-                f"plants, the lowest after tuning is {_name(best)}'s ({float(held[best]['held_out_cost']):.4f}, "
-                "against "
-                + ", ".join(f"{float(held[k]['held_out_cost']):.4f} for {_name(k)}" for k in ctrls if k != best)
-                + ")."
-            )
+        s += _held_out_best(self.files)
         keys = [f"held_out_{d}{t}" for d in ("", "default_") for t in ("sat_fraction", "iae_att")]
         traded = [
             k
@@ -435,9 +501,7 @@ class TunedTable4:
                 f"The best baseline's IAE_geo over ADSC's is {_span([ratio(c, True) for c in cases], '{:.2f}')} "
                 f"after tuning, against {_span([ratio(c, False) for c in cases], '{:.2f}')} with the Table-4 gains."
             )
-        worse = [k for k in ctrls if not float(self.files[k].meta.get("held_out_improvement", 0.0)) > 0.0]
-        if worse:
-            s.append("Tuning did not lower the held-out tuning cost of " + " or ".join(_name(k) for k in worse) + ".")
+        s += _not_lowered(self.files)
         s.append(
             f"The tuning cost (tracking, effort and saturation, averaged over sampled plants) was measured on "
             f"{b['scenario']} only, so the ±2π/3 and disturbed cases show how the tuned gains carry over."
@@ -456,3 +520,175 @@ def run_tuned_table4(
     files = dict(files) if files is not None else load_tuned()
     tuned = run_table4(seed, quick, bar, entries=tuned_entries(files), cases=base.cases)
     return TunedTable4(files=files, tuned=tuned, base=base)
+
+
+# ------------------------------------------------------------------------------------------------------------
+# The mission comparison
+# ------------------------------------------------------------------------------------------------------------
+
+#: The mission's error measure the comparison ranks by: RMS of ‖e_p‖ = ‖p − p_d‖ over the whole flight.
+MISSION_METRIC = "pos.norm.rms"
+
+
+#: Sensor noise of the mission's noisy check: the top of :data:`MISSION_SENSOR_NOISE` (the fault matrix's "sensor
+#: noise" row): σ_p [m], σ_v [m/s], σ_R [deg], σ_gyro [rad/s].
+NOISE_CHECK = {k: float(v["high"]) for k, v in MISSION_SENSOR_NOISE.items()}
+
+
+def noise_check_sensors() -> Any:
+    """:class:`quadctl.sim.Sensors` with the :data:`NOISE_CHECK` levels."""
+    from quadctl.sim import Sensors
+
+    n = NOISE_CHECK
+    return Sensors.make(
+        sigma_p=n["sigma_p"], sigma_v=n["sigma_v"], sigma_R=math.radians(n["sigma_R_deg"]), sigma_gyro=n["sigma_gyro"]
+    )
+
+
+@dataclass(frozen=True)
+class TunedMission:
+    """The mission flown by the equal-budget mission-tuned controllers (``tuned``: entries ``CONTROLLER-tuned``,
+    and ``CONTROLLER`` with its registry gains where ``base`` does not fly it) beside ``base``, the reproduction's
+    mission; ``noisy``: both gains of every controller on the same mission with the :data:`NOISE_CHECK` sensor
+    noise; ``files`` by controller."""
+
+    files: dict[str, GainsFile]
+    tuned: MissionExperiment
+    base: MissionExperiment
+    noisy: MissionExperiment
+
+    @property
+    def controllers(self) -> list[str]:
+        return list(self.files)
+
+    @property
+    def completed(self) -> bool:
+        return self.tuned.completed and self.noisy.completed
+
+    def budget(self) -> dict[str, Any]:
+        """The tuning budget as the files record it (:func:`tuning_budget`)."""
+        return tuning_budget(self.files)
+
+    def metrics(self, controller: str, tuned: bool, noisy: bool = False) -> dict[str, dict[str, float]]:
+        """Per-phase metrics (:meth:`SimResult.metrics`) of ``controller``, tuned or with its default gains, on the
+        mission or (``noisy``) on the noisy check."""
+        key = f"{controller}{TUNED_SUFFIX}" if tuned else controller
+        if noisy:
+            return self.noisy.metrics[key]
+        if tuned:
+            return self.tuned.metrics[key]
+        return self.base.metrics.get(controller) or self.tuned.metrics[controller]
+
+    def status(self, controller: str, tuned: bool, noisy: bool = False) -> str:
+        key = f"{controller}{TUNED_SUFFIX}" if tuned else controller
+        if noisy:
+            return self.noisy.traces[key].status
+        traces = self.tuned.traces if tuned or controller not in self.base.traces else self.base.traces
+        return traces[key].status
+
+    def rms(self, controller: str, tuned: bool, phase: str = "total", noisy: bool = False) -> float:
+        """RMS ‖e_p‖ [m] over ``phase`` (default the whole flight), on the mission or on the noisy check."""
+        return self.metrics(controller, tuned, noisy)[phase][MISSION_METRIC]
+
+    def rows(self) -> list[dict[str, Any]]:
+        """One row per phase and controller: RMS and max ‖e_p‖ [m] with the default gains and tuned, the change of
+        the RMS [%], the tuned run's status and the file's held-out costs."""
+        rows = []
+        for phase in self.base.phases():
+            for k in self.controllers:
+                d, t = self.metrics(k, False).get(phase), self.metrics(k, True).get(phase)
+                if d is None or t is None:
+                    continue
+                meta = self.files[k].meta
+                rows.append(
+                    {
+                        "phase": phase,
+                        "controller": k,
+                        "ep_rms_default_m": d[MISSION_METRIC],
+                        "ep_rms_tuned_m": t[MISSION_METRIC],
+                        "ep_rms_change_pct": 100.0 * (t[MISSION_METRIC] / d[MISSION_METRIC] - 1.0),
+                        "ep_max_default_m": d["pos.norm.max"],
+                        "ep_max_tuned_m": t["pos.norm.max"],
+                        "status_tuned": self.status(k, True),
+                        "noisy_ep_rms_default_m": self.rms(k, False, phase, noisy=True),
+                        "noisy_ep_rms_tuned_m": self.rms(k, True, phase, noisy=True),
+                        "noisy_status_tuned": self.status(k, True, noisy=True),
+                        "held_out_default_cost": float(meta.get("held_out_default_cost", math.nan)),
+                        "held_out_tuned_cost": float(meta.get("held_out_cost", math.nan)),
+                    }
+                )
+        return rows
+
+    def reading(self) -> str:
+        """Sentences generated from the numbers: who tracks the mission best after equal tuning and by how much,
+        what tuning changed, the tuner's own held-out objective, and what the budget was."""
+        ctrls, b = self.controllers, self.budget()
+        s: list[str] = []
+        tuned = sorted(ctrls, key=lambda k: self.rms(k, True))
+        default = sorted(ctrls, key=lambda k: self.rms(k, False))
+        if len(ctrls) > 1:
+            w, r = tuned[0], tuned[1]
+            s.append(
+                f"{_budget_phrase(b)}, {_name(w)} has the lowest RMS ‖e_p‖ over the mission, "
+                f"{self.rms(w, True):.3f} m, {100 * (self.rms(r, True) / self.rms(w, True) - 1):.1f} % below "
+                f"{_name(r)} ({self.rms(r, True):.3f} m)."
+            )
+            s.append(
+                f"With the default gains the lowest of these four was {_name(default[0])}'s, "
+                f"{self.rms(default[0], False):.3f} m."
+            )
+        s.append(
+            "Tuning changed the mission's RMS ‖e_p‖ by "
+            + ", ".join(f"{100 * (self.rms(k, True) / self.rms(k, False) - 1):+.1f} % ({_name(k)})" for k in ctrls)
+            + "."
+        )
+        failed = [
+            f"{_name(k)} ({self.status(k, True, n)}{', with noise' if n else ''})"
+            for n in (False, True)
+            for k in ctrls
+            if self.status(k, True, n) != "COMPLETED"
+        ]
+        if failed:
+            s.append("Not completed with the tuned gains: " + ", ".join(failed) + ".")
+        n = NOISE_CHECK
+        noisy = sorted(ctrls, key=lambda k: self.rms(k, True, noisy=True))
+        s.append(
+            f"With sensor noise (σ_p = {100 * n['sigma_p']:g} cm, σ_v = {100 * n['sigma_v']:g} cm/s, "
+            f"σ_R = {n['sigma_R_deg']:g}°, σ_gyro = {n['sigma_gyro']:g} rad/s, the top of the tuning plants' noise) "
+            f"the lowest RMS ‖e_p‖ after tuning is {_name(noisy[0])}'s, {self.rms(noisy[0], True, noisy=True):.3f} m; "
+            "tuned against default gains there: "
+            + ", ".join(
+                f"{self.rms(k, True, noisy=True):.3f} against {self.rms(k, False, noisy=True):.3f} m ({_name(k)})"
+                for k in ctrls
+            )
+            + "."
+        )
+        s += _held_out_best(self.files) + _not_lowered(self.files)
+        s.append(
+            f"The tuning plants are samples of the tuner's plant distributions around {b['scenario']}; the mission "
+            "above is the scenario's own uncertain plant, one plant none of the tuned gains saw."
+        )
+        return " ".join(s)
+
+
+def run_tuned_mission(
+    base: MissionExperiment,
+    seed: int = 0,
+    quick: bool = False,
+    bar: RunBar | None = None,
+    files: Mapping[str, GainsFile] | None = None,
+) -> TunedMission:
+    """Fly the mission with the mission-tuned gains (default: the shipped files of :data:`TUNED_CONTROLLERS`),
+    and with the registry gains for each of those controllers ``base`` does not fly."""
+    files = dict(files) if files is not None else load_tuned(scenario=MISSION_TUNING_SCENARIO)
+    flown = {e.key for e in base.entries}
+    defaults = tuple(Entry(c, c, "default") for c in files if c not in flown)
+    tuned = run_mission(seed, quick, bar, entries=defaults + tuned_entries(files))
+    both = tuple(Entry(c, c, "default") for c in files) + tuned_entries(files)
+    noisy = run_mission(seed, quick, bar, entries=both, sensors=noise_check_sensors())
+    return TunedMission(files=files, tuned=tuned, base=base, noisy=noisy)
+
+
+def mission_runs(base_keys: Sequence[str], controllers: Sequence[str] = TUNED_CONTROLLERS) -> int:
+    """How many runs :func:`run_tuned_mission` makes beside a base mission of entries ``base_keys``."""
+    return 3 * len(controllers) + sum(c not in base_keys for c in controllers)
