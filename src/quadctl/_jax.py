@@ -116,8 +116,8 @@ def all_finite_once(*trees: Any) -> Any:
 
     XLA fuses a cheap elementwise producer into each of its consumers and recomputes it per element there, so
     the fused sum of :func:`all_finite`, broadcast into the selects over a state, is recomputed for every entry
-    selected. A dot is not fused into its consumers: it is computed once per vehicle (Lee's closed loop 1.7×
-    faster with its input guard on this, bench/README.md).
+    selected. A dot is not fused into its consumers: it is computed once per vehicle (batched Lee and PID
+    1.3× faster with the input guard on this, ADSC 1.1×, bench/README.md).
     """
     terms = [
         jnp.asarray(leaf).reshape(-1) * 0.0

@@ -164,9 +164,9 @@ def guard_inputs(update: _Update) -> _Update:
 
     Cost: 5–7 % of the flops of a closed-loop control period (ADSC, Lee, PID). The two validity flags are computed
     once (:func:`quadctl._jax.all_finite_once`): as fused sums XLA recomputed them inside every select they gate,
-    and the guard made Lee's batched closed loop 1.7× and the PID's 1.5× slower. Only the rotor command is checked
-    on the way out; checking the logged internals or the next state as well would keep XLA from dropping unused
-    internals and fusing the state update (≈ 20–40 % more work per period).
+    and the guard made Lee's and the PID's batched closed loops 1.3× slower (ADSC's 1.1×). Only the rotor command
+    is checked on the way out; checking the logged internals or the next state as well would keep XLA from dropping
+    unused internals and fusing the state update (≈ 20–40 % more work per period).
     """
 
     @functools.wraps(update)
