@@ -295,14 +295,16 @@ def _floats(text: str, name: str) -> list[float]:
 
 
 def _gains_map(items: list[str] | None) -> dict[str, dict[str, Any]]:
-    from quadctl.tune import load_gains
+    """``--gains NAME=FILE`` items: each file checked for controller NAME (its ``controller`` key, names, shapes
+    and ranges) before anything runs."""
+    from quadctl.tune import read_controller_gains
 
     outd = {}
     for item in items or []:
         name, sep, path = item.partition("=")
         if not sep:
             raise ConfigError("--gains", item, "must be NAME=FILE")
-        outd[name] = load_gains(path)
+        outd[name] = read_controller_gains(path, name)[0]
     return outd
 
 
@@ -345,14 +347,15 @@ def cmd_tune(args: argparse.Namespace, out: TextIO) -> int:
 
     import numpy as np
 
-    from quadctl.tune import TuneProblem, load_gains, tune, write_gains
+    from quadctl.tune import TuneProblem, read_controller_gains, tune, write_gains
 
     uncertainty = None
     if args.uncertainty_from is not None:
         if not args.uncertainty_from.is_file():
             raise ConfigError("--uncertainty-from", str(args.uncertainty_from), "file not found")
         uncertainty = tomllib.loads(args.uncertainty_from.read_text(encoding="utf-8")).get("uncertainty", {})
-    overrides = load_gains(args.gains) if args.gains is not None else None
+    # the starting gains: a file for another controller is refused before any plant is sampled
+    overrides = read_controller_gains(args.gains, args.controller)[0] if args.gains is not None else None
     dest = args.out if args.out is not None else Path(f"tuned-{args.controller}.toml")
     common: dict[str, Any] = dict(
         plants=args.plants,
