@@ -156,3 +156,20 @@ def test_the_mission_section_and_its_sentence_follow_the_numbers(quick_report: R
     assert "<b>Noisy check:</b>" in text
     summary = summary_text(quick_report)
     assert "Mission, equal-budget tuned" in summary and f"{tm.rms(w, False):.3f} / {tm.rms(w, True):.3f}" in summary
+
+
+def test_gains_files_are_the_default_gains_of_the_noisy_check_too(quick_report: Reproduction, tmp_path: Path) -> None:
+    """With ``--gains`` for a controller, its "default" on the noisy check flies that file, as on the mission."""
+    from quadctl.experiments.common import GainsFile
+    from quadctl.experiments.tuned import run_tuned_mission
+    from quadctl.tune import write_gains
+
+    path = write_gains(tmp_path / "pid.toml", {"K_att": [6.0, 6.0, 3.0]}, controller="pid")
+    gains = {"pid": GainsFile.read(path, "pid")}
+    tm = run_tuned_mission(quick_report.mission, quick_report.seed, quick=True, gains=gains)
+    sc = load_scenario("paper-mission").with_options(duration=MISSION_QUICK, seed=quick_report.seed)
+    noisy = dataclasses.replace(sc, plant=dataclasses.replace(sc.plant, sensors=noise_check_sensors()))
+    flown = run_entry(noisy, Entry("x", "pid", "x", dict(gains["pid"].gains)))
+    assert flown.metrics()["total"]["pos.norm.rms"] == tm.rms("pid", False, noisy=True)
+    assert tm.rms("pid", False, noisy=True) != quick_report.tuned_mission.rms("pid", False, noisy=True)
+    assert tm.rms("lee", False, noisy=True) == quick_report.tuned_mission.rms("lee", False, noisy=True)

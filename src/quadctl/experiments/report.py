@@ -205,7 +205,9 @@ def reproduce(
         warnings.filterwarnings("ignore", message=".*triangle inequality", category=UserWarning)
         try:
             mission = run_mission(seed, quick, bar, gains=files_in) if "mission" in todo else None
-            tuned_mission = run_tuned_mission(mission, seed, quick, bar) if mission is not None else None
+            tuned_mission = (
+                run_tuned_mission(mission, seed, quick, bar, gains=files_in) if mission is not None else None
+            )
             table = t4.run_table4(seed, quick, bar, gains=files_in) if "table4" in todo else None
             tuned = run_tuned_table4(table, seed, quick, bar) if table is not None else None
             testbed = run_testbed(seed, quick, bar, gains=files_in) if "testbed" in todo else None

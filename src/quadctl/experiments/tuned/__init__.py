@@ -33,7 +33,7 @@ from pathlib import Path
 from typing import Any
 
 from quadctl.errors import ConfigError
-from quadctl.experiments.common import Entry, GainsFile, RunBar
+from quadctl.experiments.common import Entry, GainsFile, RunBar, apply_gains
 from quadctl.experiments.mission import MissionExperiment, run_mission
 from quadctl.experiments.table4 import Table4Experiment, run_table4
 
@@ -677,14 +677,19 @@ def run_tuned_mission(
     quick: bool = False,
     bar: RunBar | None = None,
     files: Mapping[str, GainsFile] | None = None,
+    gains: Mapping[str, GainsFile] | None = None,
 ) -> TunedMission:
     """Fly the mission with the mission-tuned gains (default: the shipped files of :data:`TUNED_CONTROLLERS`),
-    and with the registry gains for each of those controllers ``base`` does not fly."""
+    and with the default gains for each of those controllers ``base`` does not fly and on the noisy check.
+
+    ``gains``: the ``--gains`` files ``base`` was flown with; they are the default gains of their controllers here
+    too (:func:`apply_gains`), so that "default" means the same on the mission and on the noisy check."""
     files = dict(files) if files is not None else load_tuned(scenario=MISSION_TUNING_SCENARIO)
     flown = {e.key for e in base.entries}
-    defaults = tuple(Entry(c, c, "default") for c in files if c not in flown)
-    tuned = run_mission(seed, quick, bar, entries=defaults + tuned_entries(files))
-    both = tuple(Entry(c, c, "default") for c in files) + tuned_entries(files)
+    default = apply_gains(tuple(Entry(c, c, "default") for c in files), gains)
+    missing = tuple(e for e in default if e.key not in flown)
+    tuned = run_mission(seed, quick, bar, entries=missing + tuned_entries(files))
+    both = default + tuned_entries(files)
     noisy = run_mission(seed, quick, bar, entries=both, sensors=noise_check_sensors())
     return TunedMission(files=files, tuned=tuned, base=base, noisy=noisy)
 
