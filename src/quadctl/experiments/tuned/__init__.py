@@ -12,7 +12,7 @@ on the four Table-4 cases beside the same controllers with their Table-4 gains (
 :func:`run_tuned_mission` the mission files on the mission beside the default gains (:class:`TunedMission`); they
 are the two "Equal-budget tuned" sections of the reproduction report (:mod:`quadctl.experiments.report`).
 
-Regenerate (the shipped files: ``--budget 600``, about 31 min for Table 4 and 35 min for the mission, whose 62 s
+Regenerate (the shipped files: ``--budget 600``, about 31 min for Table 4 and 30 min for the mission, whose 62 s
 trials are flown 16 at a time as one batch, on a shared 2-core machine); ``--rescore`` only scores the existing
 files again::
 
@@ -43,6 +43,7 @@ __all__ = [
     "HELD_OUT_TERMS",
     "METHOD",
     "MISSION_METRIC",
+    "MISSION_SENSOR_NOISE",
     "MISSION_TUNING_SCENARIO",
     "NOISE_CHECK",
     "PLANTS",
