@@ -398,11 +398,8 @@ def rollout_cost(
 
     @jax.checkpoint
     def run_block(c: tuple[sim.Carry, jax.Array]) -> tuple[sim.Carry, jax.Array]:
-        if not plant.sensors.noisy:
-            return jax.lax.scan(step, c, None, length=block)[0]
-        # the block's sensor draws at once: the same numbers as one draw per period, without the RNG's loop
-        # running once per period (sim.scan_periods)
-        return jax.lax.scan(step, c, plant.sensors.noise_block(c[0].key, c[0].k, block))[0]
+        # sim's own period scan: a noisy block draws its sensor noise in vectorised blocks
+        return sim.scan_periods(step, c, block, plant.sensors, lambda c: c[0])[0]
 
     def outer(c: tuple[sim.Carry, jax.Array], _: None) -> tuple[tuple[sim.Carry, jax.Array], None]:
         return run_block(c), None
@@ -957,12 +954,13 @@ def tune(
     if method == "optuna":
         if storage is None:
             storage = out.with_suffix(".db")
-        fn: Any = objective if objective is not None else partial(_evaluate_plan, problem.plan())
-        batched = partial(_evaluate_plan_batch, problem.plan()) if objective is None and trial_batch > 1 else None
+        plan = problem.plan()
+        fn: Any = objective if objective is not None else partial(_evaluate_plan, plan)
+        batched = partial(_evaluate_plan_batch, plan) if objective is None and trial_batch > 1 else None
         sc_name = problem.campaign.scenario.name
         # the study's name carries a digest of the problem (scenario, plant distributions, plants, weights, box,
         # starting gains): resuming from a storage that holds a study of another problem starts a new study
-        digest = hashlib.sha256(json.dumps(problem.plan(), sort_keys=True).encode()).hexdigest()[:10]
+        digest = hashlib.sha256(json.dumps(plan, sort_keys=True).encode()).hexdigest()[:10]
         result = tune_optuna(
             fn,
             names,

@@ -357,17 +357,27 @@ def _not_lowered(files: Mapping[str, GainsFile]) -> list[str]:
 
 
 @dataclass(frozen=True)
-class TunedTable4:
-    """Table 4 flown by the equal-budget tuned controllers (``tuned``, entries ``CONTROLLER-tuned``) beside the
-    same controllers with their Table-4 gains (``base``, the reproduction's Table 4); ``files`` by controller."""
+class _EqualBudget:
+    """What both comparisons share: the tuned gains ``files`` by controller."""
 
     files: dict[str, GainsFile]
-    tuned: Table4Experiment
-    base: Table4Experiment
 
     @property
     def controllers(self) -> list[str]:
         return list(self.files)
+
+    def budget(self) -> dict[str, Any]:
+        """The tuning budget as the files record it (:func:`tuning_budget`)."""
+        return tuning_budget(self.files)
+
+
+@dataclass(frozen=True)
+class TunedTable4(_EqualBudget):
+    """Table 4 flown by the equal-budget tuned controllers (``tuned``, entries ``CONTROLLER-tuned``) beside the
+    same controllers with their Table-4 gains (``base``, the reproduction's Table 4); ``files`` by controller."""
+
+    tuned: Table4Experiment
+    base: Table4Experiment
 
     @property
     def completed(self) -> bool:
@@ -378,10 +388,6 @@ class TunedTable4:
         if tuned:
             return self.tuned.runs[(scenario, f"{controller}{TUNED_SUFFIX}")].iae_geo
         return self.base.runs[(scenario, controller)].iae_geo
-
-    def budget(self) -> dict[str, Any]:
-        """The tuning budget as the files record it (:func:`tuning_budget`)."""
-        return tuning_budget(self.files)
 
     def rows(self) -> list[dict[str, Any]]:
         """One row per case and controller: IAE_geo and IAE_eul [deg s] with the Table-4 gains and tuned, the
@@ -547,28 +553,19 @@ def noise_check_sensors() -> Any:
 
 
 @dataclass(frozen=True)
-class TunedMission:
+class TunedMission(_EqualBudget):
     """The mission flown by the equal-budget mission-tuned controllers (``tuned``: entries ``CONTROLLER-tuned``,
     and ``CONTROLLER`` with its registry gains where ``base`` does not fly it) beside ``base``, the reproduction's
     mission; ``noisy``: both gains of every controller on the same mission with the :data:`NOISE_CHECK` sensor
     noise; ``files`` by controller."""
 
-    files: dict[str, GainsFile]
     tuned: MissionExperiment
     base: MissionExperiment
     noisy: MissionExperiment
 
     @property
-    def controllers(self) -> list[str]:
-        return list(self.files)
-
-    @property
     def completed(self) -> bool:
         return self.tuned.completed and self.noisy.completed
-
-    def budget(self) -> dict[str, Any]:
-        """The tuning budget as the files record it (:func:`tuning_budget`)."""
-        return tuning_budget(self.files)
 
     def metrics(self, controller: str, tuned: bool, noisy: bool = False) -> dict[str, dict[str, float]]:
         """Per-phase metrics (:meth:`SimResult.metrics`) of ``controller``, tuned or with its default gains, on the
