@@ -92,3 +92,30 @@ def short_mission() -> trajectory.Mission:
         psi=f(0.0),
         duration=20.0,
     )
+
+
+def inside_a_closed_client(address: str, work: Any, timeout: float = 120.0) -> Any:
+    """``work()`` inside another Dask client's context (a user's ``with Client(...)``), that client already closed
+    so its event loop has stopped; returns what ``work`` returns. Fails, rather than hangs, when ``work`` waits on
+    the current client's loop instead of its own client's."""
+    import threading
+
+    import distributed
+
+    box: dict[str, Any] = {}
+
+    def run() -> None:
+        with distributed.Client(address) as outer:
+            outer.close()
+            try:
+                box["value"] = work()
+            except Exception as exc:  # re-raised in the caller's thread
+                box["error"] = exc
+
+    thread = threading.Thread(target=run, daemon=True)
+    thread.start()
+    thread.join(timeout)
+    assert not thread.is_alive(), f"still waiting after {timeout:.0f} s: on the closed current client's loop?"
+    if "error" in box:
+        raise box["error"]
+    return box["value"]

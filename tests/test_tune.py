@@ -9,6 +9,7 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from support import inside_a_closed_client
 
 from quadctl.controllers.registry import make_controller
 from quadctl.errors import ConfigError
@@ -112,6 +113,16 @@ def test_optuna_trials_in_parallel_on_a_local_cluster() -> None:
     names = [f"x{i}" for i in range(9)]
     r = tune_optuna(toy, names, math.log(4), budget=6, scheduler=None, workers=2)
     assert r.evaluations == 6 and len(r.history) == 6 and r.best_cost <= r.default_cost
+
+
+def test_optuna_trials_on_a_scheduler_from_inside_another_clients_context() -> None:
+    """The trials are tracked on the tuner's own client, not on the caller's current one (here closed)."""
+    distributed = pytest.importorskip("distributed")
+    names = [f"x{i}" for i in range(9)]
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=":0") as c:
+        address = c.scheduler_address
+        r = inside_a_closed_client(address, lambda: tune_optuna(toy, names, math.log(4), 4, scheduler=address))
+    assert r.evaluations == len(r.history) == 4
 
 
 @pytest.mark.parametrize("scheduler", ["serial", None])

@@ -819,7 +819,7 @@ def tune_optuna(
             width = max(1, sum(client.nthreads().values()))
             todo = budget - n_complete()
             pending: dict[Any, list[Any]] = {}
-            ac = as_completed()
+            ac = as_completed(loop=client.loop)  # on this client's loop, not a caller's current one
             submitted = 0
 
             def submit() -> None:

@@ -14,6 +14,7 @@ from typing import Any
 
 import dask
 import pytest
+from support import inside_a_closed_client
 from test_campaign_runner import assert_same_rows
 
 from quadctl.campaign import Campaign, CampaignIncompleteError, read_results, run_campaign
@@ -133,4 +134,14 @@ def test_chunks_lost_with_a_killed_worker_are_flown_on_resume(cluster, small, se
     assert len(files) == info.value.run.chunks_written == SAMPLES // CHUNK - len(failed)  # the others are saved
     run = run_campaign(small, tmp_path, scheduler=c.scheduler_address, resume=True, progress=False)
     assert (run.chunks_written, run.chunks_skipped) == (len(failed), len(files))
+    assert_complete(tmp_path, serial)
+
+
+def test_a_campaign_tracks_its_chunks_on_its_own_client(cluster, small, serial, tmp_path) -> None:
+    """Run inside another client's context (a user's ``with Client(...)``): the runner's futures are tracked on the
+    runner's own client. Tracked on the current client's loop, a result lost with a worker waited on an asyncio
+    Event bound to the other loop (a CI failure of the test above)."""
+    address = cluster[0].scheduler_address
+    run = inside_a_closed_client(address, lambda: run_campaign(small, tmp_path, scheduler=address, progress=False))
+    assert run.chunks_written == SAMPLES // CHUNK
     assert_complete(tmp_path, serial)

@@ -380,7 +380,9 @@ def run_campaign(
                 for label, k in todo:
                     fut = client.submit(_chunk_task, plan, label, k, key=f"chunk-{tag}-{label}-{k}", retries=1)
                     futures[fut] = (label, k)
-                for fut in as_completed(list(futures)):
+                # on this client's loop: by default as_completed tracks the futures on the *current* client's loop
+                # (a caller's `with Client(...)`), and a lost result then waits on an Event bound to the other loop
+                for fut in as_completed(list(futures), loop=client.loop):
                     label, k = futures.pop(fut)  # released once written: a later worker death does not recompute it
                     try:
                         rows = fut.result()
