@@ -103,11 +103,15 @@ def all_finite(*trees: Any) -> Any:
     """True when every entry of every leaf is finite, as one fused expression: ``x · 0`` is NaN exactly when x is
     NaN or ±inf, so the sum of those products is finite exactly when all entries are."""
     total = 0.0
-    for leaf in jax.tree_util.tree_leaves(trees):
-        leaf = jnp.asarray(leaf)
-        if leaf.size and jnp.issubdtype(leaf.dtype, jnp.inexact):
-            total = total + small_sum(leaf.reshape(-1) * 0.0)
+    for term in _zero_terms(trees):
+        total = total + small_sum(term)
     return jnp.isfinite(total)
+
+
+def _zero_terms(trees: Any) -> list[Any]:
+    """``x · 0`` of every non-empty floating leaf, flattened (NaN exactly where x is NaN or ±inf)."""
+    leaves = [jnp.asarray(leaf) for leaf in jax.tree_util.tree_leaves(trees)]
+    return [leaf.reshape(-1) * 0.0 for leaf in leaves if leaf.size and jnp.issubdtype(leaf.dtype, jnp.inexact)]
 
 
 def all_finite_once(*trees: Any) -> Any:
@@ -119,11 +123,7 @@ def all_finite_once(*trees: Any) -> Any:
     selected. A dot is not fused into its consumers: it is computed once per vehicle (batched Lee and PID
     1.3× faster with the input guard on this, ADSC 1.1×, bench/README.md).
     """
-    terms = [
-        jnp.asarray(leaf).reshape(-1) * 0.0
-        for leaf in jax.tree_util.tree_leaves(trees)
-        if jnp.asarray(leaf).size and jnp.issubdtype(jnp.asarray(leaf).dtype, jnp.inexact)
-    ]
+    terms = _zero_terms(trees)
     if not terms:
         return jnp.asarray(True)
     v = jnp.concatenate(terms)
