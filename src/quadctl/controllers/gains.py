@@ -1,7 +1,7 @@
 """A gain's facts, declared once on its gains-class field: unit, allowed range and whether the tuner searches it.
 
-Every field of a controller's gains dataclass is made with :func:`gain`, the way the scenario schema carries the
-unit and bounds of each of its keys (:mod:`quadctl.scenarios.schema`)::
+Every field of a controller's or an estimator's gains dataclass is made with :func:`gain`, the way the scenario
+schema carries the unit and bounds of each of its keys (:mod:`quadctl.scenarios.schema`)::
 
     @pytree_dataclass
     class LeeGains:
@@ -9,7 +9,8 @@ unit and bounds of each of its keys (:mod:`quadctl.scenarios.schema`)::
         tau_Omega_d: Array = gain("s", tunable=True)  # dirty-derivative time constant
 
 The gains-file reader (:mod:`quadctl.controllers.gains_file`) checks a file's values against :func:`gain_facts`,
-and the tuner (:mod:`quadctl.tune`) searches the :func:`tunable` fields.
+the tuner (:mod:`quadctl.tune`) searches the :func:`tunable` fields, and the estimators' validating constructors
+(:func:`quadctl.estimation._common.make_gains`) check their gains against the same facts.
 """
 
 from __future__ import annotations
@@ -75,21 +76,29 @@ _KEY = "gain"
 
 @dataclass(frozen=True)
 class GainFacts:
-    """What is known about one gain field: its ``unit``, its ``allowed`` range and whether it is ``tunable``."""
+    """What is known about one gain field: its ``unit``, its ``allowed`` range, whether it is ``tunable`` and
+    whether the range bounds the vector's Euclidean ``norm`` instead of each entry (a reference vector such as a
+    magnetic field, whose direction is free)."""
 
     unit: str
     allowed: GainRange
     tunable: bool
+    norm: bool = False
+
+    def holds(self, values: Any) -> bool:
+        """Whether ``values`` are allowed: every entry in the range, or (``norm``) the vector's norm."""
+        v = np.asarray(values, dtype=float)
+        return self.allowed.holds(np.linalg.norm(v) if self.norm else v)
 
 
-def gain(unit: str, allowed: GainRange = POSITIVE, *, tunable: bool = False) -> Any:
+def gain(unit: str, allowed: GainRange = POSITIVE, *, tunable: bool = False, norm: bool = False) -> Any:
     """A gains-class field (a pytree leaf) carrying its unit, allowed range and tunable flag as metadata.
 
     ``unit``: as in the field's comment (``"1/s"``, ``"N m/rad"``, ``"-"``); ``allowed``: :data:`POSITIVE` (the
     default), :data:`NONNEGATIVE`, :data:`FRACTION`, :data:`ANY` or another :class:`GainRange`; ``tunable``: the
-    tuner searches this field (a multiplier on its default).
+    tuner searches this field (a multiplier on its default); ``norm``: ``allowed`` bounds the norm of a vector gain.
     """
-    return dataclasses.field(metadata={_KEY: GainFacts(unit, allowed, tunable)})
+    return dataclasses.field(metadata={_KEY: GainFacts(unit, allowed, tunable, norm)})
 
 
 def gain_facts(gains: Any) -> dict[str, GainFacts]:

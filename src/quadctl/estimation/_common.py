@@ -1,6 +1,6 @@
-"""Pieces shared by the attitude and position filters: gain validation, the IMU samples rotated to the body frame
-with their validity masks, the outputs an attitude-only filter holds (p, v from the fix, Ω from the ESCs), and the
-finite-state guard.
+"""Pieces shared by the attitude and position filters: gain validation (against the gain facts of
+:mod:`quadctl.controllers.gains`), the IMU samples rotated to the body frame with their validity masks, the outputs
+an attitude-only filter holds (p, v from the fix, Ω from the ESCs), and the finite-state guard.
 
 Convention of every filter here: an IMU sample enters only when its ``*_valid`` flag is set *and* every number of it
 (and of its mounting rotation) is finite; a flagged sample with a NaN/inf is *rejected* (skipped and counted). A
@@ -10,7 +10,6 @@ sample whose flag is False has simply not arrived (slower sensor, dropout) and i
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import Any
 
 import jax
@@ -20,16 +19,18 @@ from jax import Array
 
 from quadctl import model
 from quadctl._jax import all_finite_once, pytree_dataclass, small_sum
+from quadctl.controllers.gains import GainRange, gain_facts
 from quadctl.errors import ConfigError
 from quadctl.estimation.base import Measurements
 
 __all__ = [
     "DEFAULT_MAG_REF",
     "E3",
-    "GainSpec",
     "Held",
     "ImuSamples",
     "body_samples",
+    "closed",
+    "gain_arrays",
     "guard_finite",
     "hold",
     "make_gains",
@@ -40,36 +41,30 @@ __all__ = [
 E3 = jnp.array([0.0, 0.0, 1.0])
 
 #: Default world magnetic field [µT] (world x east, y north, z up): 50 µT at 60° inclination, pointing north and
-#: down (mid-latitude northern hemisphere). The loop should pass the scenario's own field as the ``mag_ref`` gain.
+#: down (mid-latitude northern hemisphere): the ``mag_ref`` of a filter built outside a scenario. A scenario's
+#: estimator takes the scenario's own field instead (:func:`quadctl.estimation.registry.make_estimator`).
 DEFAULT_MAG_REF = (0.0, 50.0 * math.cos(math.radians(60.0)), -50.0 * math.sin(math.radians(60.0)))
 
 
-@dataclass(frozen=True)
-class GainSpec:
-    """Default, allowed closed range and unit of one gain (the check and its message read the same numbers)."""
+def make_gains(cls: type, owner: str, overrides: dict[str, Any]) -> Any:
+    """``cls(**gains)``: each gain from ``overrides`` or ``cls.default()``, every leaf a float array.
 
-    default: float | tuple[float, ...]
-    lo: float
-    hi: float
-    unit: str
-
-
-def make_gains(cls: type, owner: str, specs: dict[str, GainSpec], overrides: dict[str, Any]) -> Any:
-    """``cls(**gains)``: each gain from ``overrides`` or its default, every leaf a float array.
-
-    Raises :class:`ConfigError` naming ``{owner}.gains.{name}`` for an unknown name, a wrong shape (a scalar is
-    broadcast to a vector gain), a non-finite value or one outside ``[lo, hi]``. A vector gain's range applies to
-    each entry, except ``mag_ref`` whose range bounds its norm.
+    The unit and allowed range of each gain are its field's facts (:func:`quadctl.controllers.gains.gain`, the
+    same facts the controllers' gains declare). Raises :class:`ConfigError` naming ``{owner}.gains.{name}`` for an
+    unknown name, a wrong shape (a scalar is broadcast to a vector gain), a non-finite value or one outside the
+    allowed range (of each entry, or of the norm for a field declared with ``norm=True``).
     """
-    unknown = sorted(set(overrides) - set(specs))
+    facts = gain_facts(cls)
+    unknown = sorted(set(overrides) - set(facts))
     if unknown:
         k = unknown[0]
-        raise ConfigError(f"{owner}.gains.{k}", overrides[k], f"unknown gain; {owner} has: {', '.join(specs)}")
+        raise ConfigError(f"{owner}.gains.{k}", overrides[k], f"unknown gain; {owner} has: {', '.join(facts)}")
+    default = cls.default()
     values = {}
-    for name, spec in specs.items():
+    for name, f in facts.items():
         field_name = f"{owner}.gains.{name}"
-        raw = overrides.get(name, spec.default)
-        shape = np.shape(spec.default)
+        raw = overrides.get(name, getattr(default, name))
+        shape = np.shape(getattr(default, name))
         try:
             if isinstance(raw, bool | str):
                 raise TypeError
@@ -80,14 +75,20 @@ def make_gains(cls: type, owner: str, specs: dict[str, GainSpec], overrides: dic
             if a.shape != ():
                 raise ConfigError(field_name, raw, f"must have shape {shape} (or be a scalar)")
             a = np.full(shape, float(a))
-        allowed = f"must be in [{spec.lo:g}, {spec.hi:g}] {spec.unit}"
-        if not np.all(np.isfinite(a)):
-            raise ConfigError(field_name, raw, allowed)
-        checked = np.linalg.norm(a) if name == "mag_ref" else a
-        if np.any(checked < spec.lo) or np.any(checked > spec.hi):
-            raise ConfigError(field_name, raw, allowed + (" (norm)" if name == "mag_ref" else ""))
+        if not f.holds(a):
+            raise ConfigError(field_name, raw, f"must be in {f.allowed} {f.unit}" + (" (norm)" if f.norm else ""))
         values[name] = jnp.asarray(a, dtype=float)
     return cls(**values)
+
+
+def closed(lo: float, hi: float) -> GainRange:
+    """The closed range [lo, hi] of an estimator gain."""
+    return GainRange(lo, hi, low_open=False)
+
+
+def gain_arrays(**values: float | tuple[float, ...]) -> dict[str, Array]:
+    """The keyword arguments of a gains class from Python numbers (each a float array)."""
+    return {k: jnp.asarray(v, dtype=float) for k, v in values.items()}
 
 
 def unit(v: Array) -> tuple[Array, Array]:

@@ -44,14 +44,16 @@ from jax import Array
 
 from quadctl import model, so3
 from quadctl._jax import pytree_dataclass, static
+from quadctl.controllers.gains import gain
 from quadctl.errors import ConfigError
 from quadctl.estimation._common import (
     DEFAULT_MAG_REF,
     E3,
-    GainSpec,
     Held,
     ImuSamples,
     body_samples,
+    closed,
+    gain_arrays,
     guard_finite,
     hold,
     make_gains,
@@ -65,32 +67,29 @@ __all__ = ["MAG_MODES", "Complementary", "ComplementaryGains", "ComplementarySta
 
 MAG_MODES = ("yaw", "vector")
 
-#: Gains of :class:`Complementary`: default, range, unit. k_P = 2 rad/s brings a 90° error below 1° in ≈ 2.5 s;
-#: k_I = 0.3 rad/s² gives a bias time constant ≈ k_P/k_I ≈ 7 s (both loops overdamped, ζ = k_P/(2√k_I) ≈ 1.8).
-SPECS = {
-    "k_P": GainSpec(2.0, 0.0, 100.0, "rad/s"),
-    "k_I": GainSpec(0.3, 0.0, 100.0, "rad/s²"),
-    "k_a": GainSpec(1.0, 0.0, 100.0, "(weight of each accelerometer direction)"),
-    "k_m": GainSpec(1.0, 0.0, 100.0, "(weight of each magnetometer direction)"),
-    "mag_ref": GainSpec(DEFAULT_MAG_REF, 1e-3, 1e4, "µT"),
-    "accel_gate": GainSpec(1.0, 0.0, 1e3, "m/s²"),
-    "bias_max": GainSpec(0.05, 0.0, 10.0, "rad/s"),
-    "bias_gate": GainSpec(0.1, 0.0, 10.0, "(‖ω_mes‖ above which b̂ is held)"),
-}
-
 
 @pytree_dataclass
 class ComplementaryGains:
-    """Gains of the explicit complementary filter (see :data:`SPECS` for defaults and ranges)."""
+    """Gains of the explicit complementary filter: unit and allowed range on each field (:func:`gain`), defaults
+    in :meth:`default`."""
 
-    k_P: Array  # () rad/s  proportional gain on ω_mes (32a)
-    k_I: Array  # () rad/s²  bias gain (32b)
-    k_a: Array  # () -  weight k_i of each accelerometer direction (32c)
-    k_m: Array  # () -  weight k_i of each magnetometer direction (32c)
-    mag_ref: Array  # (3,) µT  world magnetic field (only its direction is used)
-    accel_gate: Array  # () m/s²  an accelerometer sample enters (32c) only while | ‖a‖ − g | ≤ accel_gate
-    bias_max: Array  # () rad/s  bound on each component of b̂ (projection of (32b) onto the box)
-    bias_gate: Array  # () -  (32b) runs only while ‖ω_mes‖ ≤ bias_gate (no integrator wind-up in large errors)
+    k_P: Array = gain("rad/s", closed(0.0, 100.0), tunable=True)  # () proportional gain on ω_mes (32a)
+    k_I: Array = gain("rad/s²", closed(0.0, 100.0), tunable=True)  # () bias gain (32b)
+    k_a: Array = gain("-", closed(0.0, 100.0))  # () weight k_i of each accelerometer direction (32c)
+    k_m: Array = gain("-", closed(0.0, 100.0))  # () weight k_i of each magnetometer direction (32c)
+    mag_ref: Array = gain("µT", closed(1e-3, 1e4), norm=True)  # (3,) world magnetic field (its direction is used)
+    accel_gate: Array = gain("m/s²", closed(0.0, 1e3))  # () (32c) takes an accelerometer while | ‖a‖ − g | ≤ this
+    bias_max: Array = gain("rad/s", closed(0.0, 10.0))  # () bound on each component of b̂ (projection of (32b))
+    bias_gate: Array = gain("-", closed(0.0, 10.0))  # () (32b) runs only while ‖ω_mes‖ ≤ bias_gate (no wind-up)
+
+    @staticmethod
+    def default() -> ComplementaryGains:
+        """k_P = 2 rad/s brings a 90° error below 1° in ≈ 2.5 s; k_I = 0.3 rad/s² gives a bias time constant
+        ≈ k_P/k_I ≈ 7 s (both loops overdamped, ζ = k_P/(2√k_I) ≈ 1.8)."""
+        return ComplementaryGains(
+            **gain_arrays(k_P=2.0, k_I=0.3, k_a=1.0, k_m=1.0, mag_ref=DEFAULT_MAG_REF),
+            **gain_arrays(accel_gate=1.0, bias_max=0.05, bias_gate=0.1),
+        )
 
 
 @pytree_dataclass
@@ -132,12 +131,13 @@ class Complementary:
 
     @staticmethod
     def make(mag_mode: str = "yaw", lagged: bool = False, **gains: object) -> Complementary:
-        """Validated filter: gains by name (:data:`SPECS`), ``mag_mode`` in :data:`MAG_MODES`, ``lagged`` a bool."""
+        """Validated filter: gains by name (:class:`ComplementaryGains`), ``mag_mode`` in :data:`MAG_MODES`,
+        ``lagged`` a bool."""
         if mag_mode not in MAG_MODES:
             raise ConfigError("complementary.mag_mode", mag_mode, f"must be one of {MAG_MODES}")
         if not isinstance(lagged, bool):
             raise ConfigError("complementary.lagged", lagged, "must be true or false")
-        gains_ = make_gains(ComplementaryGains, "complementary", SPECS, gains)
+        gains_ = make_gains(ComplementaryGains, "complementary", gains)
         return Complementary(gains=gains_, mag_mode=mag_mode, lagged=lagged)
 
     def init(self, x0: State, meas: Measurements) -> ComplementaryState:

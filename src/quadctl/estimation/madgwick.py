@@ -29,13 +29,15 @@ from jax import Array
 
 from quadctl import so3
 from quadctl._jax import pytree_dataclass, small_sum
+from quadctl.controllers.gains import gain
 from quadctl.estimation._common import (
     DEFAULT_MAG_REF,
     E3,
-    GainSpec,
     Held,
     ImuSamples,
     body_samples,
+    closed,
+    gain_arrays,
     guard_finite,
     hold,
     make_gains,
@@ -46,23 +48,22 @@ from quadctl.model import State
 
 __all__ = ["Madgwick", "MadgwickGains", "MadgwickState", "madgwick_gradient"]
 
-#: Gains of :class:`Madgwick`: default, range, unit. β = 0.1 rad/s turns the estimate at up to 2β = 0.2 rad/s
-#: toward the measurements (a 90° error in ≈ 8 s; the paper's β = √(3/4) ω̃_β for a 5°/s gyro error is 0.076);
-#: ζ = 0.005 rad/s² moves the bias estimate by at most 2ζ = 0.01 rad/s per second.
-SPECS = {
-    "beta": GainSpec(0.1, 0.0, 100.0, "rad/s"),
-    "zeta": GainSpec(0.005, 0.0, 10.0, "rad/s²"),
-    "mag_ref": GainSpec(DEFAULT_MAG_REF, 1e-3, 1e4, "µT"),
-}
-
 
 @pytree_dataclass
 class MadgwickGains:
-    """Gains of Madgwick's filter (see :data:`SPECS`)."""
+    """Gains of Madgwick's filter: unit and allowed range on each field (:func:`gain`), defaults in
+    :meth:`default`."""
 
-    beta: Array  # () rad/s  gradient step, the paper's β
-    zeta: Array  # () rad/s²  bias drift gain, the paper's ζ
-    mag_ref: Array  # (3,) µT  world magnetic field; only its horizontal direction is used (ê_ref)
+    beta: Array = gain("rad/s", closed(0.0, 100.0), tunable=True)  # () gradient step, the paper's β
+    zeta: Array = gain("rad/s²", closed(0.0, 10.0), tunable=True)  # () bias drift gain, the paper's ζ
+    mag_ref: Array = gain("µT", closed(1e-3, 1e4), norm=True)  # (3,) world field; its horizontal direction is ê_ref
+
+    @staticmethod
+    def default() -> MadgwickGains:
+        """β = 0.1 rad/s turns the estimate at up to 2β = 0.2 rad/s toward the measurements (a 90° error in ≈ 8 s;
+        the paper's β = √(3/4) ω̃_β for a 5°/s gyro error is 0.076); ζ = 0.005 rad/s² moves the bias estimate by at
+        most 2ζ = 0.01 rad/s per second."""
+        return MadgwickGains(**gain_arrays(beta=0.1, zeta=0.005, mag_ref=DEFAULT_MAG_REF))
 
 
 @pytree_dataclass
@@ -119,8 +120,8 @@ class Madgwick:
 
     @staticmethod
     def make(**gains: object) -> Madgwick:
-        """Validated filter: gains by name (:data:`SPECS`)."""
-        return Madgwick(gains=make_gains(MadgwickGains, "madgwick", SPECS, gains))
+        """Validated filter: gains by name (:class:`MadgwickGains`)."""
+        return Madgwick(gains=make_gains(MadgwickGains, "madgwick", gains))
 
     def init(self, x0: State, meas: Measurements) -> MadgwickState:
         """Start at the initial guess x0.R with zero bias."""

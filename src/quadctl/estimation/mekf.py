@@ -46,13 +46,15 @@ from jax import Array
 
 from quadctl import model, so3
 from quadctl._jax import pytree_dataclass
+from quadctl.controllers.gains import gain
 from quadctl.estimation._common import (
     DEFAULT_MAG_REF,
     E3,
-    GainSpec,
     Held,
     ImuSamples,
     body_samples,
+    closed,
+    gain_arrays,
     guard_finite,
     hold,
     make_gains,
@@ -68,39 +70,44 @@ BMI088_GYRO_DENSITY = math.radians(0.014)
 #: BMI088 accelerometer noise density, 120 µg/√Hz at ±3 g (same datasheet, Table 1) [m/s²/√Hz].
 BMI088_ACCEL_DENSITY = 120e-6 * model.G
 
-#: Gains of :class:`MEKF`: default, range, unit. Noise densities default to the BMI088; σ_u = 1e-4 rad/s²/√Hz lets
-#: the bias wander ~0.006 °/s in 10 s (a margin above the BMI088's 2 °/h bias instability); σ_dyn = 0.1 m/s² covers
-#: vibration and the manoeuvre accelerations the gate lets through; the mag noise is a BMM150-class 0.5 µT.
-SPECS = {
-    "gyro_density": GainSpec(BMI088_GYRO_DENSITY, 1e-9, 1.0, "rad/s/√Hz"),
-    "bias_walk": GainSpec(1e-4, 0.0, 1.0, "rad/s²/√Hz"),
-    "accel_density": GainSpec(BMI088_ACCEL_DENSITY, 1e-9, 10.0, "m/s²/√Hz"),
-    "accel_dyn": GainSpec(0.1, 0.0, 100.0, "m/s²"),
-    "accel_gate": GainSpec(1.0, 0.0, 100.0, "m/s²"),
-    "mag_sigma": GainSpec(0.5, 1e-6, 1e3, "µT"),
-    "mag_gate": GainSpec(10.0, 0.0, 1e4, "µT"),
-    "mag_ref": GainSpec(DEFAULT_MAG_REF, 1e-3, 1e4, "µT"),
-    "sigma_att0": GainSpec(1.0, 1e-6, math.pi, "rad"),
-    "sigma_bias0": GainSpec(0.02, 1e-9, 10.0, "rad/s"),
-    "g": GainSpec(model.G, 0.1, 100.0, "m/s²"),
-}
-
 
 @pytree_dataclass
 class MEKFGains:
-    """Noise model, gates and initial uncertainty of the MEKF (see :data:`SPECS`)."""
+    """Noise model, gates and initial uncertainty of the MEKF: unit and allowed range on each field (:func:`gain`),
+    defaults in :meth:`default`."""
 
-    gyro_density: Array  # () rad/s/√Hz  σ_v, gyro white noise
-    bias_walk: Array  # () rad/s²/√Hz  σ_u, gyro bias random walk
-    accel_density: Array  # () m/s²/√Hz  N_a, accelerometer white noise
-    accel_dyn: Array  # () m/s²  σ_dyn, unmodelled acceleration (vibration, manoeuvres) added to each axis
-    accel_gate: Array  # () m/s²  skip an accelerometer sample when | ‖a‖ − g | exceeds this
-    mag_sigma: Array  # () µT  σ_m, magnetometer noise per axis and sample
-    mag_gate: Array  # () µT  skip a magnetometer sample when | ‖m‖ − ‖mag_ref‖ | exceeds this
-    mag_ref: Array  # (3,) µT  world magnetic field (x east, y north, z up)
-    sigma_att0: Array  # () rad  initial attitude standard deviation per axis
-    sigma_bias0: Array  # () rad/s  initial bias standard deviation per axis
-    g: Array  # () m/s²  gravity
+    gyro_density: Array = gain("rad/s/√Hz", closed(1e-9, 1.0))  # () σ_v, gyro white noise
+    bias_walk: Array = gain("rad/s²/√Hz", closed(0.0, 1.0), tunable=True)  # () σ_u, gyro bias random walk
+    accel_density: Array = gain("m/s²/√Hz", closed(1e-9, 10.0))  # () N_a, accelerometer white noise
+    accel_dyn: Array = gain("m/s²", closed(0.0, 100.0), tunable=True)  # () σ_dyn, unmodelled acceleration per axis
+    accel_gate: Array = gain("m/s²", closed(0.0, 100.0))  # () skip an accelerometer when | ‖a‖ − g | exceeds this
+    mag_sigma: Array = gain("µT", closed(1e-6, 1e3), tunable=True)  # () σ_m, magnetometer noise per axis and sample
+    mag_gate: Array = gain("µT", closed(0.0, 1e4))  # () skip a magnetometer when | ‖m‖ − ‖mag_ref‖ | exceeds this
+    mag_ref: Array = gain("µT", closed(1e-3, 1e4), norm=True)  # (3,) world magnetic field (x east, y north, z up)
+    sigma_att0: Array = gain("rad", closed(1e-6, math.pi))  # () initial attitude standard deviation per axis
+    sigma_bias0: Array = gain("rad/s", closed(1e-9, 10.0))  # () initial bias standard deviation per axis
+    g: Array = gain("m/s²", closed(0.1, 100.0))  # () gravity
+
+    @staticmethod
+    def default() -> MEKFGains:
+        """Noise densities of the BMI088; σ_u = 1e-4 rad/s²/√Hz lets the bias wander ~0.006 °/s in 10 s (a margin
+        above the BMI088's 2 °/h bias instability); σ_dyn = 0.1 m/s² covers vibration and the manoeuvre
+        accelerations the gate lets through; the magnetometer noise is a BMM150-class 0.5 µT."""
+        return MEKFGains(
+            **gain_arrays(
+                gyro_density=BMI088_GYRO_DENSITY,
+                bias_walk=1e-4,
+                accel_density=BMI088_ACCEL_DENSITY,
+                accel_dyn=0.1,
+                accel_gate=1.0,
+                mag_sigma=0.5,
+                mag_gate=10.0,
+                mag_ref=DEFAULT_MAG_REF,
+                sigma_att0=1.0,
+                sigma_bias0=0.02,
+                g=model.G,
+            )
+        )
 
 
 @pytree_dataclass
@@ -209,8 +216,8 @@ class MEKF:
 
     @staticmethod
     def make(**gains: object) -> MEKF:
-        """Validated filter: gains by name (:data:`SPECS`)."""
-        return MEKF(gains=make_gains(MEKFGains, "mekf", SPECS, gains))
+        """Validated filter: gains by name (:class:`MEKFGains`)."""
+        return MEKF(gains=make_gains(MEKFGains, "mekf", gains))
 
     def init(self, x0: State, meas: Measurements) -> MEKFState:
         """Start at the initial guess x0.R with zero bias and P = diag(σ_att0² I, σ_bias0² I)."""

@@ -41,8 +41,9 @@ from jax import Array
 
 from quadctl import model
 from quadctl._jax import pytree_dataclass, static
+from quadctl.controllers.gains import gain
 from quadctl.errors import ConfigError
-from quadctl.estimation._common import E3, GainSpec, body_samples, guard_finite, make_gains, mean_over
+from quadctl.estimation._common import E3, body_samples, closed, gain_arrays, guard_finite, make_gains, mean_over
 from quadctl.estimation.base import Measurements
 from quadctl.estimation.mekf import MEKF, joseph_update
 from quadctl.model import State
@@ -52,27 +53,25 @@ __all__ = ["BUFFER_RANGE", "PositionEKF", "PositionEKFGains", "PositionEKFState"
 #: Allowed state-buffer length [control periods].
 BUFFER_RANGE = (1, 256)
 
-#: Gains of :class:`PositionEKF`: default, range, unit (the fix noise defaults are motion-capture class).
-SPECS = {
-    "accel_noise": GainSpec(0.5, 1e-6, 100.0, "m/s²/√Hz"),
-    "sigma_p_fix": GainSpec(0.005, 1e-9, 100.0, "m"),
-    "sigma_v_fix": GainSpec(0.05, 1e-9, 100.0, "m/s"),
-    "sigma_p0": GainSpec(1.0, 1e-9, 1e4, "m"),
-    "sigma_v0": GainSpec(1.0, 1e-9, 1e3, "m/s"),
-    "g": GainSpec(model.G, 0.1, 100.0, "m/s²"),
-}
-
 
 @pytree_dataclass
 class PositionEKFGains:
-    """Noise model and initial uncertainty of the position/velocity filter (see :data:`SPECS`)."""
+    """Noise model and initial uncertainty of the position/velocity filter: unit and allowed range on each field
+    (:func:`gain`), defaults in :meth:`default`."""
 
-    accel_noise: Array  # () m/s²/√Hz  N_acc, effective acceleration noise density (module docstring)
-    sigma_p_fix: Array  # () m  position-fix noise per axis
-    sigma_v_fix: Array  # () m/s  velocity-fix noise per axis (used with fuse_velocity)
-    sigma_p0: Array  # () m  initial position standard deviation
-    sigma_v0: Array  # () m/s  initial velocity standard deviation
-    g: Array  # () m/s²  gravity
+    accel_noise: Array = gain("m/s²/√Hz", closed(1e-6, 100.0), tunable=True)  # () N_acc, effective (module doc)
+    sigma_p_fix: Array = gain("m", closed(1e-9, 100.0))  # () position-fix noise per axis
+    sigma_v_fix: Array = gain("m/s", closed(1e-9, 100.0))  # () velocity-fix noise per axis (with fuse_velocity)
+    sigma_p0: Array = gain("m", closed(1e-9, 1e4))  # () initial position standard deviation
+    sigma_v0: Array = gain("m/s", closed(1e-9, 1e3))  # () initial velocity standard deviation
+    g: Array = gain("m/s²", closed(0.1, 100.0))  # () gravity
+
+    @staticmethod
+    def default() -> PositionEKFGains:
+        """The fix noise defaults are motion-capture class."""
+        return PositionEKFGains(
+            **gain_arrays(accel_noise=0.5, sigma_p_fix=0.005, sigma_v_fix=0.05, sigma_p0=1.0, sigma_v0=1.0, g=model.G)
+        )
 
 
 @pytree_dataclass
@@ -106,9 +105,16 @@ class PositionEKF:
     name: ClassVar[str] = "position-ekf"
 
     @staticmethod
-    def make(attitude: Any = None, buffer_len: int = 16, fuse_velocity: bool = False, **gains: object) -> PositionEKF:
-        """Validated filter: gains by name (:data:`SPECS`), ``buffer_len`` in :data:`BUFFER_RANGE` periods,
-        ``attitude`` an estimator (default ``MEKF.make()``)."""
+    def make(
+        attitude: Any = None,
+        buffer_len: int = 16,
+        fuse_velocity: bool = False,
+        mag_ref: object = None,
+        **gains: object,
+    ) -> PositionEKF:
+        """Validated filter: gains by name (:class:`PositionEKFGains`), ``buffer_len`` in :data:`BUFFER_RANGE`
+        periods, ``attitude`` an estimator (default ``MEKF.make(mag_ref=mag_ref)``; ``mag_ref`` [µT], the world
+        field of that default MEKF, is only for the default)."""
         lo, hi = BUFFER_RANGE
         if isinstance(buffer_len, bool) or not isinstance(buffer_len, int) or not lo <= buffer_len <= hi:
             raise ConfigError("position-ekf.buffer_len", buffer_len, f"must be an integer in [{lo}, {hi}] periods")
@@ -116,9 +122,15 @@ class PositionEKF:
             raise ConfigError("position-ekf.fuse_velocity", fuse_velocity, "must be true or false")
         if attitude is not None and not (hasattr(attitude, "init") and hasattr(attitude, "update")):
             raise ConfigError("position-ekf.attitude", attitude, "must be an estimator (init/update)")
+        if attitude is not None and mag_ref is not None:
+            raise ConfigError(
+                "position-ekf.mag_ref", mag_ref, "only for the default attitude filter (set the given one's)"
+            )
+        if attitude is None:
+            attitude = MEKF.make() if mag_ref is None else MEKF.make(mag_ref=mag_ref)
         return PositionEKF(
-            gains=make_gains(PositionEKFGains, "position-ekf", SPECS, gains),
-            attitude=MEKF.make() if attitude is None else attitude,
+            gains=make_gains(PositionEKFGains, "position-ekf", gains),
+            attitude=attitude,
             buffer_len=buffer_len,
             fuse_velocity=fuse_velocity,
         )

@@ -319,7 +319,7 @@ def compile_scenario(spec: ScenarioSpec, source: Path | None = None) -> Scenario
         faults = _faults(spec.faults, true, dist, name)
     _require_onsets_in_run(spec)  # after the faults' own checks, which name the bad value itself
     with _routed(name):
-        suite, estimator = _suite(spec.sensors, timing.control_dt), _estimator(spec.estimator)
+        suite, estimator = _suite(spec.sensors, timing.control_dt), _estimator(spec.estimator, spec.sensors)
     plant = sim.Plant(
         params=true,
         dist=dist,
@@ -467,12 +467,7 @@ def _suite(s: SensorsSection, control_dt: float) -> SensorSuite | None:
     """The hardware sensors of ``[sensors]`` (None when no ``[[sensors.imu]]`` is given)."""
     if not s.imu:
         return None
-    mf = s.magnetic_field
-    imus = make_imus(
-        [IMUSpec(**e.model_dump()) for e in s.imu],
-        control_dt,
-        _magnetic_field(mf.strength, mf.inclination_deg, mf.declination_deg),
-    )
+    imus = make_imus([IMUSpec(**e.model_dump()) for e in s.imu], control_dt, _world_field(s))
     fix = None
     if s.fix is not None:
         opts = dict(FIX_PRESETS.get(s.fix.preset, {}))
@@ -484,10 +479,17 @@ def _suite(s: SensorsSection, control_dt: float) -> SensorSuite | None:
     return SensorSuite(imus=imus, fix=fix, encoders=enc, vibration=vibration)
 
 
-def _estimator(e: EstimatorSection) -> Any:
+def _world_field(s: SensorsSection) -> Any:
+    """The world magnetic field [µT] of ``[sensors.magnetic_field]``: what the magnetometers measure and, unless
+    ``[estimator] mag_ref`` says otherwise, what the estimator assumes."""
+    mf = s.magnetic_field
+    return _magnetic_field(mf.strength, mf.inclination_deg, mf.declination_deg)
+
+
+def _estimator(e: EstimatorSection, s: SensorsSection) -> Any:
     from quadctl.estimation.registry import make_estimator
 
-    return make_estimator(e.kind, **e.gains)
+    return make_estimator(e.kind, mag_field=np.asarray(_world_field(s)), **e.gains)
 
 
 def _step_wind(f: FaultsSection) -> StepWind:
