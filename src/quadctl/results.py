@@ -122,6 +122,8 @@ class SimResult:
     euler: np.ndarray  # (N, 3) deg
     euler_c: np.ndarray  # (N, 3) deg
     internals: dict[str, np.ndarray]  # each (N, ...)
+    # (N, 3) deg  ZYX Euler angles of the estimate x̂.R the controller read (None: not kept, e.g. read from a file)
+    euler_hat: np.ndarray | None = None
 
     # --------------------------------------------------------------------------------------------------------
     # construction
@@ -181,6 +183,7 @@ class SimResult:
             euler=euler_deg(x.R),
             euler_c=euler_deg(cmd.R_c),
             internals=flatten_tree(cmd.internals),
+            euler_hat=euler_deg(rec["x_hat"].R) if "x_hat" in rec else None,
         )
 
     # --------------------------------------------------------------------------------------------------------
@@ -270,7 +273,7 @@ class SimResult:
         """Exact equality of metadata and every array (NaNs equal)."""
         if not isinstance(other, SimResult):
             return NotImplemented
-        scalars = [f.name for f in fields(self) if f.name not in ARRAY_FIELDS and f.name != "internals"]
+        scalars = [f.name for f in fields(self) if f.name not in (*ARRAY_FIELDS, "internals", "euler_hat")]
         return (
             all(getattr(self, k) == getattr(other, k) for k in scalars)
             and all(_same(getattr(self, k), getattr(other, k)) for k in ARRAY_FIELDS)

@@ -40,7 +40,13 @@ from quadctl.experiments.reproduction import (
     Reproduction,
 )
 from quadctl.experiments.table4 import FAIR_KEYS, PAPER_STYLE_KEYS, TABLE4_CASES, TABLE4_ENTRIES
-from quadctl.experiments.testbed_exp import TESTBED_SCENARIO, TestbedExperiment, default_entries, run_testbed
+from quadctl.experiments.testbed_exp import (
+    AXES,
+    TESTBED_SCENARIO,
+    TestbedExperiment,
+    default_entries,
+    run_testbed,
+)
 from quadctl.experiments.tuned import (
     TUNED_CONTROLLERS,
     mission_runs,
@@ -258,6 +264,7 @@ def _tables(rep: Reproduction) -> dict[str, str]:
         out["table4_tuned.csv"] = to_csv(rep.tuned.rows())
     if rep.testbed is not None:
         out["testbed_iae.csv"] = to_csv(rep.testbed.rows())
+        out["testbed_estimation.csv"] = to_csv(rep.testbed.estimation_rows())
     return out
 
 
@@ -380,6 +387,14 @@ def summary_text(rep: Reproduction) -> str:
         parts.append(
             "Testbed: IAE per axis [deg s] (encoders vs command), max |roll|, |pitch| [deg]\n"
             + _text_table(["controller", "roll", "pitch", "yaw", "sum", "|roll|max", "|pitch|max"], rows)
+        )
+        est = [
+            [r["controller"], *(f"{r[f'{m}_{ax}_deg']:.2f}" for m in ("RMS", "max_abs") for ax in AXES)]
+            for r in rep.testbed.estimation_rows()
+        ]
+        parts.append(
+            f"Testbed estimation comparison ({rep.testbed.estimator} estimate vs encoders): RMS and max error [deg]\n"
+            + _text_table(["controller", "RMS roll", "pitch", "yaw", "max roll", "pitch", "yaw"], est)
         )
     if rep.reading:
         parts.append(_wrap("Reading: " + rep.reading))

@@ -25,7 +25,7 @@ from quadctl.experiments.reproduction import (
     Reproduction,
 )
 from quadctl.experiments.table4 import FAIR_KEYS, PAPER_STYLE_KEYS, Table4Experiment
-from quadctl.experiments.testbed_exp import TestbedExperiment
+from quadctl.experiments.testbed_exp import AXES, TestbedExperiment
 from quadctl.experiments.tuned import NOISE_CHECK, TunedMission, TunedTable4
 
 __all__ = ["html_page", "num"]
@@ -409,6 +409,24 @@ def _testbed_html(tb: TestbedExperiment) -> str:
             rows,
         )
         + '<p class="note">File testbed_iae.csv.</p>'
+        + _estimation_html(tb)
+    )
+
+
+def _estimation_html(tb: TestbedExperiment) -> str:
+    """The paper's estimation comparison: the estimate the controller read against the encoders, per axis."""
+    rows = [
+        [r["controller"], *(num(r[f"{m}_{ax}_deg"], 2) for m in ("RMS", "max_abs") for ax in AXES), r["status"]]
+        for r in tb.estimation_rows()
+    ]
+    head = ["controller", *(f"{m} {ax} [deg]" for m in ("RMS", "max") for ax in AXES), "status"]
+    return (
+        "<h3>Estimation comparison</h3>"
+        f"<p>The attitude estimate each controller read (estimator <code>{_e(tb.estimator)}</code>), as ZYX Euler "
+        "angles, against the encoders (the testbed's truth, quantised to 0.02°): RMS and max of "
+        "wrap(Θ̂_i − Θ_enc,i) over the run, per axis, in degrees.</p>"
+        + _table(head, rows)
+        + '<p class="note">File testbed_estimation.csv.</p>'
     )
 
 

@@ -11,6 +11,12 @@ Metrics per controller: IAE per Euler axis of the encoder reading against the co
 ∫|wrap(Θ_c,i − Θ_enc,i)| dt [deg s], their sum, the geodesic IAE of the true attitude against the command
 [deg s], the largest encoder |roll| and |pitch| [deg] (the stops are at ±35°) and the fraction of control
 periods with a rotor command at a limit (chatter shows as a large fraction).
+
+The paper's "estimation comparison" (its encoders are "used for the purpose of estimation comparisons"), per
+controller: the attitude estimate the controller read, x̂.R as ZYX Euler angles Θ̂, against the encoder reading,
+e_i = wrap(Θ̂_i − Θ_enc,i) [deg]: its RMS √(∫e_i² dt / T) and max |e_i| per axis (:class:`EstimationErrors`).
+The estimate is whatever the scenario's ``[estimator]`` produces: on ``paper-testbed`` (``noisy-truth``) the
+white-noise state measurement, on ``paper-testbed-estimated`` the MEKF fusing the two IMUs.
 """
 
 from __future__ import annotations
@@ -38,12 +44,15 @@ from quadctl.scenarios import Scenario, load_scenario
 from quadctl.sensors.encoders import encoder_reading
 
 __all__ = [
+    "AXES",
     "QUICK_DURATION",
     "STOP_LIMIT_DEG",
     "TESTBED_SCENARIO",
+    "EstimationErrors",
     "TestbedExperiment",
     "TestbedMetrics",
     "default_entries",
+    "estimation_errors",
     "run_testbed",
 ]
 
@@ -85,15 +94,46 @@ class TestbedMetrics:
         return self.iae_roll + self.iae_pitch + self.iae_yaw
 
 
+#: The Euler axes of the estimation comparison, in the order of its arrays.
+AXES = ("roll", "pitch", "yaw")
+
+
+@dataclass(frozen=True)
+class EstimationErrors:
+    """The attitude estimate against the encoders over one run (module docstring), per axis (roll, pitch, yaw)."""
+
+    rms: tuple[float, float, float]  # deg  √(∫ wrap(Θ̂_i − Θ_enc,i)² dt / T)
+    max: tuple[float, float, float]  # deg  max |wrap(Θ̂_i − Θ_enc,i)|
+
+
+def estimation_errors(euler_hat: np.ndarray, encoders: np.ndarray, weights: np.ndarray) -> EstimationErrors:
+    """:class:`EstimationErrors` of the estimate's Euler angles (N, 3) [deg] against the encoder readings (N, 3)
+    [deg], each sample standing for ``weights`` (N,) [s] (:meth:`SimResult.weights`)."""
+    e = wrap_deg(np.asarray(euler_hat, float) - np.asarray(encoders, float))
+    w = np.asarray(weights, float)
+    rms = np.sqrt((w[:, None] * e**2).sum(axis=0) / w.sum())
+    peak = np.abs(e).max(axis=0)
+    return EstimationErrors(
+        rms=(float(rms[0]), float(rms[1]), float(rms[2])), max=(float(peak[0]), float(peak[1]), float(peak[2]))
+    )
+
+
 @dataclass(frozen=True)
 class TestbedExperiment:
-    """The testbed run of each entry: metrics, 100 Hz traces and encoder readings [deg] (N, 3)."""
+    """The testbed run of each entry: metrics, 100 Hz traces, encoder readings [deg] (N, 3) and the estimation
+    comparison."""
 
     scenario: Scenario
     entries: tuple[Entry, ...]
     metrics: dict[str, TestbedMetrics]
     traces: dict[str, Trace]
     encoders: dict[str, np.ndarray]
+    estimation: dict[str, EstimationErrors]
+
+    @property
+    def estimator(self) -> str:
+        """The name of the estimator the controllers read (the scenario's ``[estimator] kind``)."""
+        return str(self.scenario.plant.estimator.name)
 
     @property
     def completed(self) -> bool:
@@ -119,6 +159,17 @@ class TestbedExperiment:
             for m in [self.metrics[e.key]]
         ]
 
+    def estimation_rows(self) -> list[dict[str, Any]]:
+        """One row per controller: the estimation comparison (``testbed_estimation.csv``)."""
+        rows = []
+        for e in self.entries:
+            q = self.estimation[e.key]
+            row: dict[str, Any] = {"controller": e.key, "estimator": self.estimator}
+            row |= {f"RMS_{ax}_deg": q.rms[i] for i, ax in enumerate(AXES)}
+            row |= {f"max_abs_{ax}_deg": q.max[i] for i, ax in enumerate(AXES)}
+            rows.append(row | {"status": self.metrics[e.key].status})
+        return rows
+
 
 def run_testbed(
     seed: int = 0,
@@ -126,14 +177,18 @@ def run_testbed(
     bar: RunBar | None = None,
     entries: Sequence[Entry] | None = None,
     gains: Mapping[str, GainsFile] | None = None,
+    scenario: str = TESTBED_SCENARIO,
 ) -> TestbedExperiment:
     """Fly the testbed with each entry (default :func:`default_entries`; ``quick``: :data:`QUICK_DURATION`);
-    ``gains``: gains files by controller name, laid over the entries of that controller (:func:`apply_gains`)."""
-    sc = load_scenario(TESTBED_SCENARIO).with_options(duration=QUICK_DURATION if quick else None, seed=seed)
+    ``gains``: gains files by controller name, laid over the entries of that controller (:func:`apply_gains`);
+    ``scenario``: a testbed scenario (default :data:`TESTBED_SCENARIO`; ``paper-testbed-estimated`` flies the
+    two IMUs → MEKF loop)."""
+    sc = load_scenario(scenario).with_options(duration=QUICK_DURATION if quick else None, seed=seed)
     entries = apply_gains(tuple(entries) if entries is not None else default_entries(sc), gains)
     metrics: dict[str, TestbedMetrics] = {}
     traces: dict[str, Trace] = {}
     encoders: dict[str, np.ndarray] = {}
+    estimation: dict[str, EstimationErrors] = {}
     for e in entries:
         if bar is not None:
             bar.start(f"testbed / {e.key}")
@@ -157,6 +212,9 @@ def run_testbed(
         )
         traces[e.key] = cmd
         encoders[e.key] = enc
+        estimation[e.key] = estimation_errors(result.euler_hat, enc, w)
         if bar is not None:
             bar.done()
-    return TestbedExperiment(scenario=sc, entries=entries, metrics=metrics, traces=traces, encoders=encoders)
+    return TestbedExperiment(
+        scenario=sc, entries=entries, metrics=metrics, traces=traces, encoders=encoders, estimation=estimation
+    )

@@ -1,0 +1,57 @@
+"""The testbed's estimation comparison (the paper's: the estimate against the encoders): how it is computed, and
+the issue's target on the default testbed, read from the shared quick reproduction (no runs of its own)."""
+
+from __future__ import annotations
+
+import csv
+import io
+
+import numpy as np
+import pytest
+from experiments_quick import quick_reproduction
+
+from quadctl.experiments.report import Reproduction
+from quadctl.experiments.testbed_exp import AXES, estimation_errors
+
+#: The issue's target: RMS error of the attitude estimate against the encoders [deg] per axis.
+RMS_TARGET_DEG = {"roll": 1.0, "pitch": 1.0, "yaw": 3.0}
+
+
+@pytest.fixture(scope="session")
+def quick_report(tmp_path_factory: pytest.TempPathFactory) -> Reproduction:
+    return quick_reproduction(tmp_path_factory)
+
+
+def test_errors_are_wrapped_and_time_weighted() -> None:
+    """Yaw 179.5° read as −179.5° is a 1° error, not 359°; a sample standing for three times as long weighs
+    three times as much in the RMS; the max is over samples."""
+    enc = np.array([[0.0, 0.0, 179.5], [0.0, 0.0, 179.5]])
+    hat = np.array([[2.0, -1.0, -179.5], [0.0, 1.0, 179.5]])
+    q = estimation_errors(hat, enc, np.array([0.03, 0.01]))
+    np.testing.assert_allclose(q.rms, [np.sqrt(0.75 * 4.0), 1.0, np.sqrt(0.75 * 1.0)], rtol=1e-12)
+    np.testing.assert_allclose(q.max, [2.0, 1.0, 1.0], rtol=1e-12)
+
+
+def test_testbed_estimate_meets_the_rms_target(quick_report: Reproduction) -> None:
+    """Every controller on the default testbed: RMS < 1° in roll and pitch and < 3° in yaw, estimate against the
+    encoders, and the estimate is not the truth itself (its error is measured, not zero)."""
+    tb = quick_report.testbed
+    assert tb.completed
+    for e in tb.entries:
+        q = tb.estimation[e.key]
+        for i, ax in enumerate(AXES):
+            assert q.rms[i] < RMS_TARGET_DEG[ax], (e.key, ax, q.rms)
+        assert min(q.rms) > 0.0, (e.key, q.rms)
+
+
+def test_the_csv_and_the_report_carry_the_comparison(quick_report: Reproduction) -> None:
+    tb = quick_report.testbed
+    rows = list(csv.DictReader(io.StringIO((quick_report.out / "testbed_estimation.csv").read_text("utf-8"))))
+    assert [r["controller"] for r in rows] == [e.key for e in tb.entries]
+    for r, want in zip(rows, tb.estimation_rows(), strict=True):
+        assert r["estimator"] == tb.estimator
+        for ax in AXES:
+            assert float(r[f"RMS_{ax}_deg"]) == pytest.approx(want[f"RMS_{ax}_deg"], rel=1e-5)
+            assert float(r[f"max_abs_{ax}_deg"]) == pytest.approx(want[f"max_abs_{ax}_deg"], rel=1e-5)
+    html = quick_report.report.read_text(encoding="utf-8")
+    assert "Estimation comparison" in html and "testbed_estimation.csv" in html
