@@ -67,6 +67,7 @@ __all__ = [
     "read_gains_files",
     "reproduce",
     "summary_text",
+    "testbed_estimation_markdown",
     "testbed_markdown",
 ]
 
@@ -284,6 +285,18 @@ def testbed_markdown(tb: TestbedExperiment) -> str:
         cells += [num(r[k]) for k in ("IAE_roll_deg_s", "IAE_pitch_deg_s", "IAE_yaw_deg_s", "IAE_sum_deg_s")]
         cells += [num(r["IAE_geo_deg_s"]), num(r["max_abs_roll_deg"]), num(r["max_abs_pitch_deg"])]
         cells.append(f"{100 * r['rotor_limit_fraction']:.1f} %")
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def testbed_estimation_markdown(tb: TestbedExperiment) -> str:
+    """The estimation-comparison table of ``docs/reproduction.md`` (Markdown), from the rows of
+    ``testbed_estimation.csv``: RMS and max error [deg] of the estimate against the encoders, per axis."""
+    head = "| controller | estimator | " + " | ".join(f"{m} {ax}" for m in ("RMS", "max") for ax in AXES) + " |"
+    lines = [head, "|---|---|---|---|---|---|---|---|"]
+    for r in tb.estimation_rows():
+        cells = [r["controller"], r["estimator"]]
+        cells += [num(r[f"{m}_{ax}_deg"], 2) for m in ("RMS", "max_abs") for ax in AXES]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
