@@ -44,7 +44,7 @@ import jax
 import numpy as np
 
 from quadctl import batch
-from quadctl.campaign.sampling import build_chunk
+from quadctl.campaign.sampling import build_chunk, noise_seed, sample_parameters, sensing_key
 from quadctl.campaign.spec import Campaign, campaign_from_plan
 from quadctl.campaign.table import ResultsTable, require_module
 from quadctl.controllers.registry import make_controller
@@ -109,7 +109,8 @@ def task_devices(n: int) -> list[Any]:
 
 
 def run_chunk(campaign: Campaign, label: str, indices: Any, devices: list[Any] | None = None) -> dict[str, Any]:
-    """Fly samples ``indices`` (at most ``chunk_size``) with controller ``label`` as one batch; return the rows.
+    """Fly samples ``indices`` (at most ``chunk_size``) with controller ``label`` as one batch (one per
+    ``[sensing]`` choice among them, each sample in its own lane); return the rows.
 
     Columns (one entry per sample, in the order of ``indices``): ``controller``, ``sample``, ``chunk``,
     ``seed`` (sensor-noise seed), the sampled parameters (:meth:`CampaignSpec.columns`), ``status``
@@ -123,35 +124,49 @@ def run_chunk(campaign: Campaign, label: str, indices: Any, devices: list[Any] |
     if not 1 <= n <= size:
         raise ValueError(f"a chunk holds 1 to {size} samples, got {n}")
     padded = np.concatenate([indices, np.full(size - n, indices[-1])]) if n < size else indices
-    chunk = build_chunk(campaign, padded)
     entry = campaign.entry(label)
     ctrl = make_controller(entry.name, sc.nominal, campaign.overrides.get(label) or None)
     phases = campaign.phases()
-    res = batch.run_batch(
-        batch.broadcast(ctrl, size),
-        chunk.plants,
-        sc.trajectory,
-        chunk.x0s,
-        chunk.seeds,
-        sc.timing,
-        [(a, b) for _, a, b in phases],
-        devices=task_devices(spec.devices_per_task) if devices is None else devices,
-    )
+    devices = task_devices(spec.devices_per_task) if devices is None else devices
+    keys = [sensing_key(spec, int(i)) for i in padded]
+    status = np.zeros(size, dtype=np.int32)
+    t_event = np.zeros(size)
+    metrics: dict[str, np.ndarray] = {}
+    for key in dict.fromkeys(keys):  # one batch per [sensing] choice; without choices: the one batch
+        # each sample keeps its lane (index in the chunk), the other lanes fly copies of the first of this choice
+        mine = np.array([k == key for k in keys])
+        lanes = np.where(mine, padded, padded[np.argmax(mine)])
+        chunk = build_chunk(campaign, lanes)
+        res = batch.run_batch(
+            batch.broadcast(ctrl, size),
+            chunk.plants,
+            sc.trajectory,
+            chunk.x0s,
+            chunk.seeds,
+            sc.timing,
+            [(a, b) for _, a, b in phases],
+            devices=devices,
+        )
+        status[mine], t_event[mine] = res.status[mine], res.t_event[mine]
+        for k, v in res.metrics.items():
+            metrics.setdefault(k, np.zeros_like(np.asarray(v)))[mine] = np.asarray(v)[mine]
+    params = [sample_parameters(spec, int(i)) for i in indices]
     rows: dict[str, Any] = {
         "controller": [label] * n,
         "sample": indices,
         "chunk": indices // size,
-        "seed": chunk.seeds[:n].astype(np.int64),
+        "seed": np.array([noise_seed(spec.seed, int(i)) for i in indices], dtype=np.int64),
     }
     for col in spec.columns():
-        rows[col] = np.array([p[col] for p in chunk.params[:n]], dtype=float)
-    status = res.status[:n].astype(np.int32)
+        values = [p[col] for p in params]
+        rows[col] = values if col in dict(spec.sensing.items()) else np.array(values, dtype=float)
+    status = status[:n]
     rows["status"] = status
     rows["status_name"] = [ExitStatus(int(s)).name.lower() for s in status]
-    rows["t_event"] = res.t_event[:n].astype(float)
+    rows["t_event"] = t_event[:n].astype(float)
     for j, (phase, _, _) in enumerate(phases):
         for name, key, col in METRICS:
-            v = res.metrics[key][:n, j]
+            v = metrics[key][:n, j]
             rows[f"{phase}.{name}"] = np.asarray(v[:, col] if col is not None else v, dtype=float)
     ok = status == ExitStatus.COMPLETED
     if spec.success.max_position_error is not None:

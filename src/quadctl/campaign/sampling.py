@@ -8,7 +8,9 @@ sample index is the same vehicle for every controller of the campaign (paired co
 
 The vehicles are built with the scenario's own objects and the public constructors (``QuadrotorParams.perturbed``,
 ``dataclasses.replace`` on the plant and its disturbances, ``Sensors.make``), so every sample of a campaign
-has the same pytree structure and shapes and a chunk of them is one batch of the fast engine.
+has the same pytree structure and shapes and a chunk of them is one batch of the fast engine, except across the
+choices of ``[sensing]``: another estimator (or IMU part) is another structure. Samples of one choice
+(:func:`sensing_key`) share one; :func:`quadctl.campaign.runner.run_chunk` flies a chunk as one batch per choice.
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ from quadctl.errors import ConfigError
 from quadctl.model import State
 from quadctl.sensors import Sensors
 
-__all__ = ["Chunk", "build_chunk", "build_vehicle", "noise_seed", "sample_parameters", "sample_rng"]
+__all__ = ["Chunk", "build_chunk", "build_vehicle", "noise_seed", "sample_parameters", "sample_rng", "sensing_key"]
 
 
 def sample_rng(seed: int, index: int, tag: str) -> np.random.Generator:
@@ -62,9 +64,16 @@ def _random_axis(rng: np.random.Generator) -> np.ndarray:
             return v / n
 
 
-def sample_parameters(spec: CampaignSpec, index: int) -> dict[str, float]:
+def sensing_key(spec: CampaignSpec, index: int) -> tuple[str, ...]:
+    """The ``[sensing]`` choices of sample ``index``, in :meth:`SensingSection.items` order (``()`` without any):
+    the key of :attr:`Campaign.variants`."""
+    return tuple(choice.draw(sample_rng(spec.seed, index, name)) for name, choice in spec.sensing.items())
+
+
+def sample_parameters(spec: CampaignSpec, index: int) -> dict[str, float | str]:
     """The sampled values of sample ``index``, keyed by :meth:`CampaignSpec.columns` (units of PARAMETERS;
-    ``att0_angle_deg`` [deg] and ``att0_rotvec_*`` [rad] for the initial attitude error)."""
+    ``att0_angle_deg`` [deg] and ``att0_rotvec_*`` [rad] for the initial attitude error; the ``[sensing]``
+    choices as strings)."""
     out = {name: dist.draw(sample_rng(spec.seed, index, name)) for name, dist in spec.uncertainty.items()}
     att = spec.initial_attitude
     if att.kind != "none":
@@ -77,14 +86,15 @@ def sample_parameters(spec: CampaignSpec, index: int) -> dict[str, float]:
             rv = axis * math.radians(att.angle_deg.draw(rng))
         out["att0_angle_deg"] = math.degrees(float(np.linalg.norm(rv)))
         out["att0_rotvec_x"], out["att0_rotvec_y"], out["att0_rotvec_z"] = (float(v) for v in rv)
-    return out
+    names = [name for name, _ in spec.sensing.items()]
+    return out | dict(zip(names, sensing_key(spec, index), strict=True))
 
 
 def _f(x: Any) -> jnp.ndarray:
     return jnp.asarray(np.asarray(x, dtype=float))
 
 
-def build_vehicle(campaign: Campaign, params: dict[str, float], index: int = -1) -> tuple[sim.Plant, State]:
+def build_vehicle(campaign: Campaign, params: dict[str, Any], index: int = -1) -> tuple[sim.Plant, State]:
     """The true plant and initial state of one sample (``params`` from :func:`sample_parameters`).
 
     Raises :class:`ConfigError` naming the sample if its plant is invalid (e.g. an inertia that is not positive
@@ -142,6 +152,10 @@ def build_vehicle(campaign: Campaign, params: dict[str, float], index: int = -1)
     )
     sensors = replace(sensors, noisy=campaign.noisy)  # one structure for the whole campaign
     plant = replace(sc.plant, params=true, dist=dist, sensors=sensors)
+    choices = [name for name, _ in campaign.spec.sensing.items()]
+    if choices:
+        suite, estimator = campaign.variants[tuple(str(params[k]) for k in choices)]
+        plant = replace(plant, suite=suite, estimator=estimator)
 
     x0 = sc.x0
     R0 = np.asarray(x0.R, dtype=float)
@@ -165,7 +179,7 @@ class Chunk:
     plants: sim.Plant
     x0s: State
     seeds: np.ndarray
-    params: list[dict[str, float]]
+    params: list[dict[str, Any]]
 
 
 def _stack(items: list[Any]) -> Any:
@@ -173,8 +187,12 @@ def _stack(items: list[Any]) -> Any:
 
 
 def build_chunk(campaign: Campaign, indices: Any) -> Chunk:
-    """The batch of samples ``indices`` (any order, repeats allowed)."""
+    """The batch of samples ``indices`` (any order, repeats allowed), all of one ``[sensing]`` choice (raises
+    :class:`ValueError` otherwise: their plants are different structures)."""
     indices = np.asarray(indices, dtype=np.int64).reshape(-1)
+    keys = {sensing_key(campaign.spec, int(i)) for i in indices}
+    if len(keys) > 1:
+        raise ValueError(f"samples of different [sensing] choices {sorted(keys)} cannot share one batch")
     params = [sample_parameters(campaign.spec, int(i)) for i in indices]
     vehicles = [build_vehicle(campaign, p, int(i)) for p, i in zip(params, indices, strict=True)]
     seeds = np.array([noise_seed(campaign.spec.seed, int(i)) for i in indices], dtype=np.uint32)

@@ -31,19 +31,33 @@ parentheses, units in brackets)::
     max_position_error = 2.0              # [m] max ‖e_p‖ over the run (none: any completed run)
     max_attitude_error_deg = 90.0         # [deg] max attitude error over the run (none)
 
+    [sensing]                             # per-sample categorical choices (a plain string: always that one)
+    imu_part = { dist = "choice", values = ["mpu9250", "bmi088"], weights = [1.0, 3.0] }  # every [[sensors.imu]]
+    estimator = { dist = "choice", values = ["mekf", "complementary"] }                  # the [estimator] kind
+
 A sampled value *replaces* the scenario's value of that quantity (``mass_scale`` replaces ``[plant.true]
 mass_scale``, ``sigma_p`` replaces ``[sensors] sigma_p``, ...); the ``*_scale`` keys of disturbances multiply the
 scenario's gusts, drag and turbulence. Everything not listed stays as in the scenario.
+
+``[sensing]`` draws, per sample, the sensor grade (``imu_part``: the ``part`` of every ``[[sensors.imu]]`` of the
+scenario, which must have some; the keys a scenario's IMU sets itself, such as ``rate`` or ``gyro_density``, stay)
+and the estimator (``estimator``: the ``[estimator] kind``; the scenario's estimator gains go only with its own
+kind). Each choice is compiled into the scenario when the campaign is loaded, so a value the scenario cannot take
+(a part without the magnetometer an IMU asks for, a position estimator without a fix) is refused before anything
+runs, naming ``sensing.KEY.values[j]``. The draw of sample i is ``values[k]`` with probability ∝ ``weights[k]``
+(equal by default), from its own generator like every parameter; the chosen values are the string columns
+``imu_part`` and ``estimator`` of the rows.
 """
 
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 import math
 import tomllib
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -301,6 +315,50 @@ class InitialAttitude(_Section):
         return self
 
 
+class Choice(_Section):
+    """A categorical distribution: one of ``values``, with probability ∝ ``weights`` (default: equal)."""
+
+    dist: Literal["choice"]
+    values: tuple[Annotated[str, Field(min_length=1, max_length=80)], ...] = Field(..., min_length=1, max_length=64)
+    weights: tuple[Annotated[float, Strict(), Field(gt=0, allow_inf_nan=False)], ...] | None = None
+
+    @model_validator(mode="after")
+    def _consistent(self) -> Choice:
+        dup = sorted({v for v in self.values if self.values.count(v) > 1})
+        if dup:
+            raise ValueError(f"values must differ (repeated: {', '.join(dup)})")
+        if self.weights is not None and len(self.weights) != len(self.values):
+            raise ValueError(f"weights has {len(self.weights)} entries: must have one per value ({len(self.values)})")
+        return self
+
+    def draw(self, rng: np.random.Generator) -> str:
+        w = np.ones(len(self.values)) if self.weights is None else np.asarray(self.weights, dtype=float)
+        return self.values[int(rng.choice(len(self.values), p=w / w.sum()))]
+
+
+def _as_choice(v: Any) -> Any:
+    """A plain string is a choice of that one value; a table needs ``dist = "choice"``."""
+    return {"dist": "choice", "values": [v]} if isinstance(v, str) else v
+
+
+class SensingSection(_Section):
+    """``[sensing]``: per-sample categorical choices of the sensor grade and the estimator (module docstring)."""
+
+    imu_part: Choice | None = Field(None, description="the part of every [[sensors.imu]] of the scenario")
+    estimator: Choice | None = Field(None, description="the scenario's [estimator] kind")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _strings(cls, data: Any) -> Any:
+        if isinstance(data, dict):
+            return {k: _as_choice(v) for k, v in data.items()}
+        return data
+
+    def items(self) -> list[tuple[str, Choice]]:
+        """(name, choice) of every choice given, in field order."""
+        return [(name, getattr(self, name)) for name in type(self).model_fields if getattr(self, name) is not None]
+
+
 class SuccessSection(_Section):
     """``[success]``: a sample succeeds if it completes and its maximum errors over the run stay within these."""
 
@@ -340,6 +398,7 @@ class CampaignSpec(_Section):
     devices_per_task: Annotated[int, Strict(), Field(ge=1, le=1024)] = 1
     uncertainty: UncertaintySection = UncertaintySection()  # type: ignore[valid-type]
     initial_attitude: InitialAttitude = InitialAttitude()
+    sensing: SensingSection = SensingSection()
     success: SuccessSection = SuccessSection()
 
     @model_validator(mode="before")
@@ -364,7 +423,7 @@ class CampaignSpec(_Section):
         cols = [name for name, _ in self.uncertainty.items()]
         if self.initial_attitude.kind != "none":
             cols += ["att0_angle_deg", "att0_rotvec_x", "att0_rotvec_y", "att0_rotvec_z"]
-        return cols
+        return cols + [name for name, _ in self.sensing.items()]
 
 
 # ------------------------------------------------------------------------------------------------------------
@@ -378,7 +437,7 @@ def _path(loc: tuple[Any, ...]) -> str:
     for el in loc:
         if isinstance(el, int):
             out += f"[{el}]"
-        elif el in DISTRIBUTIONS or str(el).startswith("function-"):
+        elif el in DISTRIBUTIONS or el == "choice" or str(el).startswith("function-"):
             continue
         else:
             out += f".{el}" if out else str(el)
@@ -408,6 +467,7 @@ def _allowed_keys(parent: str) -> str:
         "": CampaignSpec,
         "uncertainty": UncertaintySection,
         "initial_attitude": InitialAttitude,
+        "sensing": SensingSection,
         "success": SuccessSection,
     }
     if parent.startswith("controllers["):
@@ -432,6 +492,8 @@ class Campaign:
     overrides : gain overrides per controller label (from the gains files; empty: the registry's gains)
     noisy : whether the sensors draw noise (the same for every sample, so that batches share one structure)
     source : the campaign file (None if built from a dict)
+    variants : the (sensor suite, estimator) of each combination of the ``[sensing]`` choices, keyed by the chosen
+        values in :meth:`SensingSection.items` order (empty without ``[sensing]``)
     """
 
     spec: CampaignSpec
@@ -439,6 +501,7 @@ class Campaign:
     overrides: dict[str, dict[str, Any]]
     noisy: bool
     source: Path | None = None
+    variants: dict[tuple[str, ...], tuple[Any, Any]] = field(default_factory=dict)
 
     @property
     def name(self) -> str:
@@ -585,7 +648,53 @@ def _build(spec: CampaignSpec, scenario: Any, overrides: dict[str, dict[str, Any
     if spec.devices_per_task > n_dev:
         raise CampaignError(name, "devices_per_task", spec.devices_per_task, f"must be ≤ {n_dev} (devices here)")
     noisy = bool(scenario.plant.sensors.noisy) or any(k in unc for k in SENSOR_PARAMETERS)
-    return Campaign(spec=spec, scenario=scenario, overrides=overrides, noisy=noisy, source=source)
+    variants = _sensing_variants(name, spec, scenario)
+    return Campaign(spec=spec, scenario=scenario, overrides=overrides, noisy=noisy, source=source, variants=variants)
+
+
+def _with_sensing(scenario: Any, picked: dict[str, str]) -> Any:
+    """The scenario compiled again with the ``[sensing]`` choices ``picked`` (module docstring)."""
+    from quadctl.scenarios import compile_scenario
+    from quadctl.scenarios.schema import validate
+
+    data = scenario.spec.model_dump(mode="json")
+    if "imu_part" in picked:
+        data["sensors"]["imu"] = [{**e, "part": picked["imu_part"]} for e in data["sensors"]["imu"]]
+    if "estimator" in picked and picked["estimator"] != data["estimator"]["kind"]:
+        data["estimator"] = {"kind": picked["estimator"]}  # the scenario's gains belong to its own kind
+    with warnings.catch_warnings():  # the scenario's load already reported its warnings
+        warnings.simplefilter("ignore")
+        return compile_scenario(validate(data, scenario.name))
+
+
+def _sensing_variants(name: str, spec: CampaignSpec, scenario: Any) -> dict[tuple[str, ...], tuple[Any, Any]]:
+    """(suite, estimator) of every combination of the ``[sensing]`` choices; each value is checked alone first, so
+    a value the scenario cannot take is named (``sensing.KEY.values[j]``)."""
+    choices = spec.sensing.items()
+    if not choices:
+        return {}
+    if spec.sensing.imu_part is not None and scenario.plant.suite is None:
+        raise CampaignError(
+            name,
+            "sensing.imu_part",
+            list(spec.sensing.imu_part.values),
+            f"scenario {scenario.name} has no [[sensors.imu]] whose part to choose",
+        )
+    for key, choice in choices:
+        for j, value in enumerate(choice.values):
+            try:
+                _with_sensing(scenario, {key: value})
+            except ConfigError as exc:
+                raise CampaignError(name, f"sensing.{key}.values[{j}]", value, str(exc)) from None
+    out = {}
+    for combo in itertools.product(*(c.values for _, c in choices)):
+        picked = dict(zip([k for k, _ in choices], combo, strict=True))
+        try:
+            sc = _with_sensing(scenario, picked)
+        except ConfigError as exc:
+            raise CampaignError(name, "sensing", picked, f"this combination: {exc}") from None
+        out[combo] = (sc.plant.suite, sc.plant.estimator)
+    return out
 
 
 def _check_lift(name: str, scenario: Any, unc: dict[str, Any]) -> None:
