@@ -61,10 +61,20 @@ def estimator_class(name: str) -> type:
         raise ConfigError("estimator.kind", name, f"is registered but cannot be imported ({exc})") from exc
 
 
+def _gains_class(cls: type) -> Any:
+    """The type of an estimator class's ``gains`` field (None if it has none, or its annotation cannot be resolved)."""
+    if not dataclasses.is_dataclass(cls):
+        return None
+    try:
+        return typing.get_type_hints(cls).get("gains")
+    except (NameError, TypeError):
+        return None
+
+
 def takes_gain(cls: type, gain: str) -> bool:
     """Whether the estimator class ``cls`` takes the gain ``gain``: a field of its ``gains`` dataclass (declared
     with :func:`quadctl.controllers.gains.gain`) or a named parameter of its ``make``."""
-    gains_cls = typing.get_type_hints(cls).get("gains") if dataclasses.is_dataclass(cls) else None
+    gains_cls = _gains_class(cls)
     if isinstance(gains_cls, type) and dataclasses.is_dataclass(gains_cls) and gain in gain_facts(gains_cls):
         return True
     factory = getattr(cls, "make", None)
@@ -111,7 +121,7 @@ def gains_markdown() -> str:
     read from the gains classes' field facts (:func:`quadctl.controllers.gains.gain`) and ``default()``."""
     lines = ["| estimator | gain | default | allowed | unit | tunable |", "|---|---|---|---|---|---|"]
     for name in ESTIMATORS:
-        gains_cls = typing.get_type_hints(estimator_class(name)).get("gains")
+        gains_cls = _gains_class(estimator_class(name))
         if gains_cls is None:
             continue
         default = gains_cls.default()
