@@ -424,7 +424,14 @@ def _estimation_html(tb: TestbedExperiment) -> str:
         "<h3>Estimation comparison</h3>"
         f"<p>The attitude estimate each controller read (estimator <code>{_e(tb.estimator)}</code>), as ZYX Euler "
         "angles, against the encoders (the testbed's truth, quantised to 0.02°): RMS and max of "
-        "wrap(Θ̂_i − Θ_enc,i) over the run, per axis, in degrees.</p>"
+        "wrap(Θ̂_i − Θ_enc,i) over the run, per axis, in degrees."
+        + (
+            " With noisy-truth the estimate is the white-noise state measurement, not a filter: the table shows "
+            "that noise (the two-IMU MEKF loop is the scenario paper-testbed-estimated, docs/reproduction.md)."
+            if tb.estimator == "noisy-truth"
+            else ""
+        )
+        + "</p>"
         + _table(head, rows)
         + '<p class="note">File testbed_estimation.csv.</p>'
     )
