@@ -21,19 +21,22 @@ from quadctl import sim
 from quadctl.errors import NonPhysicalInertiaWarning
 from quadctl.model import QuadrotorParams
 
+#: The shared quick reproduction's ``quick_report`` fixture (tests/experiments_quick.py).
+pytest_plugins = ("experiments_quick",)
+
 #: Seed of every random test input.
 SEED = 20240611
 
 #: Folders whose test files share session fixtures (a campaign, the ROS graph, the flight logs): pytest-xdist runs
-#: each on one worker, so the fixture is built once. The files that read the shared quick reproduction
-#: (``experiments_quick``) are one group too; every other test file is a group of its own.
+#: each on one worker, so the fixture is built once. The tests that read the shared quick reproduction
+#: (``quick_report``) are one group too; every other test file is a group of its own.
 SHARED_FIXTURE_FOLDERS = ("campaign", "logs", "ros")
 
 
 @pytest.hookimpl(tryfirst=True)  # before -m selects: the slow mark given here counts
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """Group the tests for ``--dist loadgroup`` (pyproject's addopts): by file, by folder for
-    :data:`SHARED_FIXTURE_FOLDERS`, and the quick reproduction's readers together, so module and session fixtures
+    :data:`SHARED_FIXTURE_FOLDERS`, and the tests that use ``quick_report`` together, so module and session fixtures
     are built once per group, on one worker. A test that reads the quick reproduction (``quick_report``, about two
     minutes of compiling and flying from a cold cache) is slow."""
     tests = Path(__file__).parent
@@ -41,7 +44,6 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         parts = item.path.relative_to(tests).parts
         if "quick_report" in getattr(item, "fixturenames", ()):
             item.add_marker(pytest.mark.slow)
-        if getattr(getattr(item, "module", None), "quick_reproduction", None) is not None:
             group = "experiments_quick"
         else:
             group = parts[0] if parts[0] in SHARED_FIXTURE_FOLDERS else "/".join(parts)

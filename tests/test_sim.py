@@ -341,6 +341,15 @@ def test_noise_drawn_in_blocks_equals_one_draw_per_period() -> None:
     np.testing.assert_array_equal(block, single)
 
 
+@pytest.mark.parametrize(("n", "block"), [(1000, 125), (20000, 125), (500, 125), (100, 100), (1, 1), (257, 128)])
+def test_noise_blocks_divide_the_scan_when_they_can(n: int, block: int) -> None:
+    """A scan of n periods draws its noise in blocks that divide n (one copy of the step in the compiled program),
+    unless n's largest divisor up to NOISE_BLOCK is below NOISE_BLOCK_MIN (257 is prime: blocks of 128 and a rest)."""
+    m = sim.noise_block_size(n)
+    assert m == block and m <= sim.NOISE_BLOCK
+    assert n % m == 0 or m == sim.NOISE_BLOCK
+
+
 @pytest.mark.slow
 @pytest.mark.filterwarnings("ignore::quadctl.errors.NonPhysicalInertiaWarning")
 def test_noisy_run_is_independent_of_chunking() -> None:

@@ -53,8 +53,10 @@ MAX_RATE = 200.0
 CRASH_SPEED = 2.0
 #: Control periods per iteration of the compiled time loop (loop overhead vs compile time; measured best at 1–2).
 SCAN_UNROLL = 1
-#: Control periods whose sensor noise is drawn in one vectorised call (:func:`scan_periods`).
+#: Most control periods whose sensor noise is drawn in one vectorised call (:func:`scan_periods`).
 NOISE_BLOCK = 128
+#: Smallest block :func:`noise_block_size` accepts before it falls back to blocks of NOISE_BLOCK and a remainder.
+NOISE_BLOCK_MIN = 32
 #: Tilt [rad] at ground contact above which the vehicle has crashed.
 CRASH_TILT = math.radians(60.0)
 
@@ -372,6 +374,17 @@ def advance(
     return scan_periods(step, carry, n, noise_source(plant))
 
 
+def noise_block_size(n: int) -> int:
+    """Periods per noise block for a scan of ``n`` periods: the largest divisor of ``n`` up to :data:`NOISE_BLOCK`
+    when it is at least :data:`NOISE_BLOCK_MIN` (one scan, one copy of the step in the program: 1,000 periods are
+    8 blocks of 125), else :data:`NOISE_BLOCK` (then the remainder is a second scan, which compiles the step twice:
+    a noisy mission's chunk compiled in 10 s instead of 5 s that way, bench/README)."""
+    if n <= NOISE_BLOCK:
+        return n
+    best = max(d for d in range(1, NOISE_BLOCK + 1) if n % d == 0)
+    return best if best >= NOISE_BLOCK_MIN else NOISE_BLOCK
+
+
 def scan_periods(
     step: Callable[[Any, Array | None], tuple[Any, Any]],
     init: Any,
@@ -381,9 +394,9 @@ def scan_periods(
 ) -> tuple[Any, Any]:
     """``lax.scan`` of ``step(c, noise) -> (c, y)`` over n control periods (``carry_of(c)`` is the sim Carry).
 
-    With noisy sensors the draws of :data:`NOISE_BLOCK` periods are made at once (``sensors.noise_block``: the
-    white-noise model's :meth:`Sensors.noise_block`, or :func:`noise_source`'s, which adds the sensor suite's;
-    the same numbers as one draw per period) and scanned over; otherwise ``noise`` is None.
+    With noisy sensors the draws of a block of periods (:func:`noise_block_size`) are made at once
+    (``sensors.noise_block``: the white-noise model's :meth:`Sensors.noise_block`, or :func:`noise_source`'s, which
+    adds the sensor suite's; the same numbers as one draw per period) and scanned over; otherwise ``noise`` is None.
     """
     if not sensors.noisy:
         return jax.lax.scan(lambda c, _: step(c, None), init, None, length=n, unroll=SCAN_UNROLL)
@@ -395,11 +408,12 @@ def scan_periods(
 
         return run
 
-    n_blocks, rest = divmod(n, NOISE_BLOCK)
+    m = noise_block_size(n)
+    n_blocks, rest = divmod(n, m)
     c, parts = init, []
     if n_blocks:
-        c, ys = jax.lax.scan(block(NOISE_BLOCK), c, None, length=n_blocks)
-        parts.append(jax.tree_util.tree_map(lambda a: a.reshape(n_blocks * NOISE_BLOCK, *a.shape[2:]), ys))
+        c, ys = jax.lax.scan(block(m), c, None, length=n_blocks)
+        parts.append(jax.tree_util.tree_map(lambda a: a.reshape(n_blocks * m, *a.shape[2:]), ys))
     if rest:
         c, ys = block(rest)(c, None)
         parts.append(ys)

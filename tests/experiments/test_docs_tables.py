@@ -7,17 +7,11 @@ import warnings
 from pathlib import Path
 
 import pytest
-from experiments_quick import quick_reproduction
 
 from quadctl.experiments import report
 from quadctl.experiments.report import Reproduction
 
 DOCS = Path(__file__).resolve().parents[2] / "docs" / "reproduction.md"
-
-
-@pytest.fixture(scope="session")
-def quick_report(tmp_path_factory: pytest.TempPathFactory) -> Reproduction:
-    return quick_reproduction(tmp_path_factory)
 
 
 def _docs_table(first_line: str) -> list[str]:

@@ -14,7 +14,6 @@ import tomllib
 from pathlib import Path
 
 import pytest
-from experiments_quick import quick_reproduction
 
 from quadctl.errors import ConfigError
 from quadctl.experiments.common import Entry, run_entry
@@ -38,12 +37,6 @@ from quadctl.tune import DEFAULT_UNCERTAINTY
 pytestmark = pytest.mark.filterwarnings("ignore::quadctl.errors.NonPhysicalInertiaWarning")
 
 ROOT = Path(__file__).resolve().parents[2]
-
-
-@pytest.fixture(scope="session")
-def quick_report(tmp_path_factory: pytest.TempPathFactory) -> Reproduction:
-    """The shared quick reproduction (see ``experiments_quick``)."""
-    return quick_reproduction(tmp_path_factory)
 
 
 @pytest.mark.parametrize("scenario", [TUNING_SCENARIO, MISSION_TUNING_SCENARIO])

@@ -12,7 +12,6 @@ import dataclasses
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from experiments_quick import quick_reproduction
 
 from quadctl.controllers.adsc import ADSCGains
 from quadctl.controllers.gains import as_overrides
@@ -24,12 +23,6 @@ from quadctl.scenarios import load_scenario
 from quadctl.sensors.encoders import encoder_reading
 
 pytestmark = pytest.mark.filterwarnings("ignore::quadctl.errors.NonPhysicalInertiaWarning")
-
-
-@pytest.fixture(scope="session")
-def quick_report(tmp_path_factory: pytest.TempPathFactory) -> Reproduction:
-    """The shared quick reproduction (see ``experiments_quick``)."""
-    return quick_reproduction(tmp_path_factory)
 
 
 #: Largest geodesic error [deg] of a controller that takes the 120° short way (120° step plus overshoot).

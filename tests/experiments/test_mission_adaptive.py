@@ -7,7 +7,6 @@ import html
 
 import numpy as np
 import pytest
-from experiments_quick import quick_reproduction
 
 from quadctl.experiments.mission import AdaptiveTrace, lumped_disturbances
 from quadctl.experiments.report import Reproduction
@@ -56,12 +55,6 @@ def test_lumped_disturbances_against_hand_computations(paper_params) -> None:
     expect = np.array([4.0, 0.0, 0.0]) + np.stack([0 * t, -18.0 * omega[:, 0], 0 * t], 1) - theta_w * u[:, 1:]
     assert np.allclose(D_w[2:-2], expect[2:-2])
     assert np.isnan(D_v[:2]).all() and np.isnan(D_w[-2:]).all()  # on the ground, touching down, the last sample
-
-
-@pytest.fixture(scope="module")
-def quick_report(tmp_path_factory: pytest.TempPathFactory) -> Reproduction:
-    """The shared quick reproduction (see ``experiments_quick``)."""
-    return quick_reproduction(tmp_path_factory)
 
 
 def test_true_input_gains_are_the_uncertain_plants(quick_report: Reproduction, paper_params) -> None:

@@ -9,7 +9,6 @@ from collections.abc import Callable
 
 import matplotlib.pyplot as plt
 import pytest
-from experiments_quick import quick_reproduction
 from matplotlib.colors import same_color
 from matplotlib.figure import Figure
 
@@ -18,12 +17,6 @@ from quadctl.experiments.report import Reproduction
 from quadctl.experiments.report_html import _lowest
 
 pytestmark = pytest.mark.filterwarnings("ignore::quadctl.errors.NonPhysicalInertiaWarning")
-
-
-@pytest.fixture(scope="module")
-def quick_report(tmp_path_factory: pytest.TempPathFactory) -> Reproduction:
-    """The shared quick reproduction (see ``experiments_quick``)."""
-    return quick_reproduction(tmp_path_factory)
 
 
 @pytest.fixture

@@ -13,7 +13,7 @@ import warnings
 from pathlib import Path
 
 import pytest
-from experiments_quick import quick_reproduction
+from experiments_quick import QUICK_SEED, quick_report_dir
 
 import quadctl
 from quadctl.cli import EXIT_ERROR, main
@@ -22,12 +22,6 @@ from quadctl.experiments.report import Reproduction, reproduce
 from quadctl.experiments.table4 import TABLE4_CASES
 
 pytestmark = pytest.mark.filterwarnings("ignore::quadctl.errors.NonPhysicalInertiaWarning")
-
-
-@pytest.fixture(scope="session")
-def quick_report(tmp_path_factory: pytest.TempPathFactory) -> Reproduction:
-    """The shared quick reproduction (see ``experiments_quick``)."""
-    return quick_reproduction(tmp_path_factory)
 
 
 FIGURES = {
@@ -122,13 +116,14 @@ def test_csv_tables(quick_report: Reproduction) -> None:
 
 
 @pytest.mark.slow
-def test_deterministic(quick_report: Reproduction, tmp_path: Path) -> None:
-    """A second quick run with the same seed writes byte-identical tables and report."""
-    again = reproduce(tmp_path, seed=quick_report.seed, quick=True, progress=False)
-    for name in TABLES:
-        assert (tmp_path / name).read_bytes() == (quick_report.out / name).read_bytes(), name
-    assert again.reading == quick_report.reading
-    assert again.report.read_bytes() == quick_report.report.read_bytes()
+def test_deterministic(tmp_path: Path, tmp_path_factory: pytest.TempPathFactory) -> None:
+    """A second quick run with the same seed, in another process (another pytest-xdist worker, while the shared one
+    runs), writes byte-identical tables and report."""
+    again = reproduce(tmp_path, seed=QUICK_SEED, quick=True, progress=False)
+    first = quick_report_dir(tmp_path_factory)
+    assert first != tmp_path and again.completed
+    for name in [*TABLES, "report.html"]:  # the report holds the reading and the figures
+        assert (tmp_path / name).read_bytes() == (first / name).read_bytes(), name
 
 
 @pytest.mark.slow
