@@ -27,6 +27,7 @@ key               shape         meaning [unit]
 ``euler``         (N, 3)        ZYX Euler angles (roll, pitch, yaw) of ``R`` [deg]
 ``euler_c``       (N, 3)        ZYX Euler angles of ``R_c`` [deg]
 ``internals/K``   (N, ...)      controller internal ``K`` (one key per internal; nested dicts joined by ``/``)
+``readings/K``    (N, ...)      sensor reading ``K`` of :class:`Readings` (runs with a sensor suite only)
 ``meta``          () str        JSON: ``format`` (= :data:`FORMAT`), ``quadctl_version``, ``scenario``,
                                 ``controller``, ``seed``, ``status`` (ExitStatus name), ``t_end`` [s],
                                 ``message``, ``phases`` ([[name, t0, t1], ...] [s]), ``attitude_only``,
@@ -59,7 +60,7 @@ from quadctl.errors import ConfigError, require
 from quadctl.io import write_atomic
 from quadctl.sim import Carry, ExitStatus
 
-__all__ = ["ARRAY_FIELDS", "FORMAT", "TOTAL", "SimResult", "load", "summary_table"]
+__all__ = ["ARRAY_FIELDS", "FORMAT", "READING_FIELDS", "TOTAL", "Readings", "SimResult", "load", "summary_table"]
 
 #: Name of the whole-run row of :meth:`SimResult.metrics`.
 TOTAL = "total"
@@ -84,8 +85,62 @@ ARRAY_FIELDS = (
     "euler",
     "euler_c",
 )
+#: The series of :class:`Readings`, in file order (``readings/KEY``; the optional ones only where recorded).
+READING_FIELDS = ("accel", "gyro", "mag", "imu_valid", "mag_valid", "p_fix", "v_fix", "fix_valid", "encoders")
 _AXES = ("x", "y", "z")
 _EULER_AXES = ("roll", "pitch", "yaw")
+
+
+@dataclass(frozen=True, eq=False)
+class Readings:
+    """What the sensor suite reported in each control period: the IMU and fix readings the estimator was given
+    (:func:`quadctl.sim.measurement_record`) and the gimbal encoders (recorded as the truth, never given to it).
+
+    Sample k is what the estimator read in control period k (at t_k). A sensor slower than the loop holds its last
+    sample in between; the ``*_valid`` flags mark the periods with a new one. The fix and the encoders are None
+    where the suite has none. ``mag`` of an IMU without a magnetometer is NaN (its ``mag_valid`` is never True:
+    the loop hands the estimator a placeholder it must not read).
+    """
+
+    accel: np.ndarray  # (N, n_imu, 3) m/s², specific force in each IMU's frame (≈ +g e3 at rest)
+    gyro: np.ndarray  # (N, n_imu, 3) rad/s, body rate in each IMU's frame
+    mag: np.ndarray  # (N, n_imu, 3) µT, magnetic field in each IMU's frame (NaN: no magnetometer)
+    imu_valid: np.ndarray  # (N, n_imu) bool, a new accelerometer/gyroscope sample
+    mag_valid: np.ndarray  # (N, n_imu) bool, a new magnetometer sample
+    p_fix: np.ndarray | None = None  # (N, 3) m, position fix, world
+    v_fix: np.ndarray | None = None  # (N, 3) m/s, velocity fix, world
+    fix_valid: np.ndarray | None = None  # (N,) bool, a new fix arrived
+    encoders: np.ndarray | None = None  # (N, 3) deg, joint angles (roll, pitch, yaw), held between samples
+
+    @property
+    def n_imu(self) -> int:
+        return int(self.accel.shape[1])
+
+    @property
+    def has_mag(self) -> np.ndarray:
+        """(n_imu,) bool: which IMUs have a magnetometer."""
+        return ~np.all(np.isnan(self.mag), axis=(0, 2)) if self.mag.shape[0] else np.zeros(self.n_imu, dtype=bool)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The recorded series by name (:data:`READING_FIELDS` order, the absent ones left out)."""
+        return {k: getattr(self, k) for k in READING_FIELDS if getattr(self, k) is not None}
+
+    @staticmethod
+    def of_record(rec: dict[str, Any], encoders: Any = None) -> Readings:
+        """From a run's ``record["meas"]`` (and ``record["encoders"]``) as NumPy arrays with a time axis."""
+        a = {k: np.asarray(v) for k, v in rec.items()}
+        mag = np.asarray(a.pop("mag"), dtype=float)
+        mag = np.where(a["mag_valid"].any(axis=0)[None, :, None], mag, np.nan)
+        return Readings(mag=mag, encoders=None if encoders is None else np.asarray(encoders), **a)
+
+    def __eq__(self, other: object) -> bool:
+        """Exact equality of every series (NaNs equal)."""
+        if not isinstance(other, Readings):
+            return NotImplemented
+        a, b = self.arrays(), other.arrays()
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+
+    __hash__ = None  # type: ignore[assignment]
 
 
 @dataclass(frozen=True, eq=False)
@@ -95,6 +150,7 @@ class SimResult:
     ``status`` is how the run ended (``COMPLETED`` if it reached the end), ``t_end`` [s] the time it ended and
     ``message`` says when and why, e.g. ``"stopped at t = 12.345 s: crashed (...)"``. ``phases`` are
     (name, t0 [s], t1 [s]) for :meth:`metrics`. ``attitude_only`` marks gimbal runs (p and v frozen).
+    ``readings``: what the sensor suite reported (None: the plant had no suite).
     """
 
     scenario: str
@@ -122,6 +178,7 @@ class SimResult:
     euler: np.ndarray  # (N, 3) deg
     euler_c: np.ndarray  # (N, 3) deg
     internals: dict[str, np.ndarray]  # each (N, ...)
+    readings: Readings | None = None
 
     # --------------------------------------------------------------------------------------------------------
     # construction
@@ -181,6 +238,7 @@ class SimResult:
             euler=euler_deg(x.R),
             euler_c=euler_deg(cmd.R_c),
             internals=flatten_tree(cmd.internals),
+            readings=Readings.of_record(rec["meas"], rec.get("encoders")) if "meas" in rec else None,
         )
 
     # --------------------------------------------------------------------------------------------------------
@@ -262,6 +320,8 @@ class SimResult:
         require(not unknown, "internals", unknown, f"must be among {', '.join(self.internals) or 'none'}")
         arrays = {k: np.asarray(getattr(self, k))[::every] for k in ARRAY_FIELDS}
         arrays.update({f"internals/{k}": np.asarray(self.internals[k])[::every] for k in keep})
+        if self.readings is not None:
+            arrays.update({f"readings/{k}": a[::every] for k, a in self.readings.arrays().items()})
         meta = self.meta() | ({"every": every} if every > 1 else {})
         arrays["meta"] = np.asarray(json.dumps(meta, ensure_ascii=False))
         return write_atomic(path, lambda fh: np.savez_compressed(fh, **arrays))
@@ -276,6 +336,8 @@ class SimResult:
             and all(_same(getattr(self, k), getattr(other, k)) for k in ARRAY_FIELDS)
             and self.internals.keys() == other.internals.keys()
             and all(_same(self.internals[k], other.internals[k]) for k in self.internals)
+            and (self.readings is None) == (other.readings is None)
+            and (self.readings is None or self.readings == other.readings)
         )
 
     __hash__ = None  # type: ignore[assignment]
@@ -299,11 +361,18 @@ def load(path: str | os.PathLike[str]) -> SimResult:
             raise ConfigError("result file", str(path), f"has format {meta.get('format')!r}, expected {FORMAT!r}")
         arrays = {k: z[k] for k in ARRAY_FIELDS}
         internals = {k.removeprefix("internals/"): z[k] for k in z.files if k.startswith("internals/")}
-    return _from_parts(meta, arrays, internals)
+        readings = {k.removeprefix("readings/"): z[k] for k in z.files if k.startswith("readings/")}
+    return _from_parts(meta, arrays, internals, readings)
 
 
-def _from_parts(meta: dict[str, Any], arrays: dict[str, np.ndarray], internals: dict[str, np.ndarray]) -> SimResult:
-    """A result from its metadata (the keys of :meth:`SimResult.meta`), time series and internals."""
+def _from_parts(
+    meta: dict[str, Any],
+    arrays: dict[str, np.ndarray],
+    internals: dict[str, np.ndarray],
+    readings: dict[str, np.ndarray] | None = None,
+) -> SimResult:
+    """A result from its metadata (the keys of :meth:`SimResult.meta`), time series, internals and sensor
+    readings (:data:`READING_FIELDS`; none or empty: the run had no sensor suite)."""
     return SimResult(
         scenario=meta["scenario"],
         controller=meta["controller"],
@@ -314,6 +383,7 @@ def _from_parts(meta: dict[str, Any], arrays: dict[str, np.ndarray], internals: 
         phases=tuple((str(n), float(a), float(b)) for n, a, b in meta["phases"]),
         attitude_only=bool(meta["attitude_only"]),
         internals=internals,
+        readings=Readings(**readings) if readings else None,
         **arrays,
     )
 

@@ -5,7 +5,8 @@
 * Control: every ``n_sub`` physics steps (``control_dt = n_sub·dt``), zero-order hold of the rotor command.
   Each control period is sensors → estimator → controller: the sensor suite (:mod:`quadctl.sensors`) reports
   :class:`~quadctl.estimation.base.Measurements` of the true state, the plant's estimator turns them into the
-  estimate x̂ the controller reads; the records keep the true state (``"x"``) beside the estimate (``"x_hat"``).
+  estimate x̂ the controller reads; the records keep the true state (``"x"``) beside the estimate (``"x_hat"``)
+  and, with a sensor suite, the measurements the estimator was given (``"meas"``, :func:`measurement_record`).
 * Ground (position mode): if z < 0 then z = 0, v_z = max(v_z, 0), v_xy = 0 (spec §1.7); a plant with
   ``ground_contact=False`` flies through z = 0 (free flight everywhere, e.g. a start below the origin).
 * Exit status: the run never raises inside the loop. Each control period checks the new state; on NaN/inf,
@@ -36,6 +37,7 @@ from quadctl._jax import all_finite, once, pytree_dataclass, small_norm, static,
 from quadctl.controllers.base import Controller
 from quadctl.disturbances import Disturbances, Forcing
 from quadctl.errors import ConfigError
+from quadctl.estimation.base import Measurements
 from quadctl.estimation.truth import NoisyTruth
 from quadctl.faults import Faults
 from quadctl.model import QuadrotorParams, State
@@ -265,6 +267,24 @@ def sense(
     return plant.suite.sample(sensing, x, k, dt_c, plant.params.g, d.suite, x_meas)
 
 
+def measurement_record(meas: Measurements, suite: SensorSuite) -> dict[str, Array]:
+    """What a run whose plant has a sensor suite records of one period's measurements (``record["meas"]``): the
+    numbers its estimator was given (:class:`~quadctl.estimation.base.Measurements`), the fix only if the suite
+    has one. A plant without a suite records none (its compiled loop is unchanged)."""
+    rec = {
+        "accel": meas.accel,  # (n_imu, 3) m/s², each IMU's frame, held between its samples
+        "gyro": meas.gyro,  # (n_imu, 3) rad/s, each IMU's frame
+        "mag": meas.mag,  # (n_imu, 3) µT, each IMU's frame
+        "imu_valid": meas.imu_valid,  # (n_imu,) bool, a new accelerometer/gyro sample this period
+        "mag_valid": meas.mag_valid,  # (n_imu,) bool, a new magnetometer sample (False: none, or no magnetometer)
+    }
+    if suite.fix is not None:
+        rec["p_fix"] = meas.p_fix  # (3,) m, world
+        rec["v_fix"] = meas.v_fix  # (3,) m/s, world
+        rec["fix_valid"] = meas.fix_valid  # () bool, a new fix arrived this period
+    return rec
+
+
 def init_carry(controller: Controller, trajectory: Any, x0: State, key: Array, plant: Plant | None = None) -> Carry:
     """Initial loop state at t = 0. ``plant`` is needed when it keeps a state: sensor faults, a sensor suite or a
     stateful estimator (whose ``init`` reads the measurements of period 0)."""
@@ -333,6 +353,8 @@ def control_period(
     record = {"t": t, "x": carry.x, "x_hat": x_hat, "ref": ref, "cmd": cmd, "status": status}
     if sensing is not None and sensing.encoders is not None:
         record["encoders"] = sensing.encoders  # (3,) deg, the testbed's truth
+    if plant.suite is not None:
+        record["meas"] = measurement_record(meas, plant.suite)
     new = Carry(
         k=carry.k + 1,
         x=keep(x_new, carry.x),

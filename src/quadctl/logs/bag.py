@@ -18,7 +18,7 @@ from quadctl.io import atomic_path
 from quadctl.logs import _wire
 from quadctl.logs.flight import Flight
 from quadctl.logs.table import Parts
-from quadctl.logs.topics import META_TOPIC, READ_TOPICS, build_topics, parts_from_messages
+from quadctl.logs.topics import META_TOPIC, build_topics, interleaved, parts_from_messages, read_topics
 
 __all__ = ["read", "write"]
 
@@ -43,10 +43,8 @@ def write(path: Path, fl: Flight) -> Path:
             for conn, t, data in zip(conns, topics, rows, strict=True):
                 if t.latched:
                     w.write(conn, int(t.times[0]), data[0])
-            series = [(conn, data, t.times) for conn, t, data in zip(conns, topics, rows, strict=True) if not t.latched]
-            for k in range(series[0][2].shape[0] if series else 0):
-                for conn, data, times in series:
-                    w.write(conn, int(times[k]), data[k])
+            for i, k in interleaved(topics):  # in time order
+                w.write(conns[i], int(topics[i].times[k]), rows[i][k])
     return path
 
 
@@ -54,6 +52,7 @@ def read(path: Path) -> Parts:
     """The result's parts (:data:`~quadctl.logs.table.Parts`) of a bag written by :func:`write`, deserialised
     with ``rosbags``, the types taken from the bag's own message definitions."""
     msgs: dict[str, list[Any]] = defaultdict(list)
+    meta: dict[str, Any] | None = None
     try:
         with Reader(path) as reader:
             ts = get_typestore(Stores.ROS1_NOETIC)
@@ -61,11 +60,15 @@ def read(path: Path) -> Parts:
             for conn in reader.connections:
                 types.update(get_types_from_msg(conn.msgdef.data, conn.msgtype))
             ts.register(types)
-            wanted = [c for c in reader.connections if c.topic in (*READ_TOPICS, META_TOPIC)]
-            for conn, _t, raw in reader.messages(connections=wanted):
-                msgs[conn.topic].append(ts.deserialize_ros1(raw, conn.msgtype))
+            meta_conns = [c for c in reader.connections if c.topic == META_TOPIC]
+            for c, _t, raw in reader.messages(connections=meta_conns) if meta_conns else ():
+                meta = json.loads(ts.deserialize_ros1(raw, c.msgtype).data)
+            if meta is not None:
+                wanted = [c for c in reader.connections if c.topic in read_topics(meta)]
+                for conn, _t, raw in reader.messages(connections=wanted):
+                    msgs[conn.topic].append(ts.deserialize_ros1(raw, conn.msgtype))
     except ReaderError as exc:
         raise ConfigError("log file", str(path), f"is not a readable ROS 1 bag ({exc})") from None
-    if not msgs.get(META_TOPIC):
+    if meta is None:
         raise ConfigError("log file", str(path), f"is not a quadctl flight log (no {META_TOPIC} topic)")
-    return parts_from_messages(str(path), json.loads(msgs[META_TOPIC][0].data), msgs)
+    return parts_from_messages(str(path), meta, msgs)

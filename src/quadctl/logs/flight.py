@@ -15,11 +15,12 @@ at the start of control period k:
 * ``thrust_cmd`` [N] and ``torque_cmd`` [N m] (body): the controller's applied input u under the *nominal*
   model (:func:`quadctl.model.u_to_wrench`).
 
-The IMU channel of a log is this ideal IMU (true attitude, true body rate, true specific force), also when the run
-had a sensor model (:mod:`quadctl.sensors`: the white-noise state model, a sensor suite): a
-:class:`~quadctl.results.SimResult` does not record what the estimator read, so a log cannot show it.
-``meta["imu"]`` says which case a log is (:func:`imu_channel`), and ``meta["sensors"]`` holds the white-noise
-model as flown.
+A log has two kinds of IMU channel. The *ideal* IMU (``/imu/ideal``; true attitude, true body rate and true
+specific force at the CoM, in ``base_link``) is derived from the true state and is in every log. The *readings*
+(``/imu_<i>/data``, ``/imu_<i>/mag``) are what the run's sensor suite reported and its estimator was given
+(:class:`~quadctl.results.Readings`), each IMU in its own frame (:class:`ImuMount`): only in runs whose plant
+has a sensor suite. ``meta["imu"]`` says which a log has (:func:`imu_channel`); ``meta["sensors"]`` holds the
+white-noise state model as flown (whose state measurement is not an IMU reading and is not logged).
 """
 
 from __future__ import annotations
@@ -38,19 +39,76 @@ import quadctl
 from quadctl import model
 from quadctl.model import State
 
-__all__ = ["IDEAL_IMU", "Flight", "imu_channel", "scenario_toml"]
+__all__ = ["IDEAL_IMU", "Flight", "ImuMount", "imu_channel", "imu_mounts", "scenario_toml"]
 
-#: What a log's IMU channel holds: derived from the true state.
-IDEAL_IMU = "ideal: true attitude, true body rate and true specific force at the CoM"
+#: What the ideal IMU channel (``/imu/ideal``) holds: derived from the true state.
+IDEAL_IMU = "/imu/ideal: ideal IMU of the true state (true attitude, body rate and specific force at the CoM)"
 
 
-def imu_channel(plant: Any) -> str:
-    """``meta["imu"]``: :data:`IDEAL_IMU`, and whether the run's estimator read a sensor model instead (a
-    :class:`quadctl.sim.Plant` with a noisy white-noise model or a sensor suite), whose readings are not logged."""
-    if plant.suite is None and not plant.sensors.noisy:
-        return f"{IDEAL_IMU} (no sensor model in this run)"
-    model_ = "sensor suite" if plant.suite is not None else "white-noise state model (meta 'sensors')"
-    return f"{IDEAL_IMU}, not the sensor readings: the estimator read the run's {model_}, which is not recorded"
+def imu_channel(plant: Any, recorded: bool = True) -> str:
+    """``meta["imu"]``: what the log's IMU channels are: :data:`IDEAL_IMU` always, and the sensor suite's readings
+    per IMU where the plant (a :class:`quadctl.sim.Plant`) has one and the result ``recorded`` them; else what the
+    estimator read instead."""
+    if plant.suite is not None and not recorded:
+        return f"{IDEAL_IMU}; no IMU readings: the run had a sensor suite but its result does not hold the readings"
+    if plant.suite is not None:
+        n = plant.suite.imus.n
+        return (
+            f"{IDEAL_IMU}; the readings the estimator was given: /imu_<i>/data and /imu_<i>/mag, i = 0..{n - 1} "
+            "(sensor suite, each IMU in its frame imu_<i>)"
+        )
+    if plant.sensors.noisy:
+        return (
+            f"{IDEAL_IMU}; no IMU readings: the estimator read the white-noise state model (meta 'sensors'), "
+            "which is not recorded"
+        )
+    return f"{IDEAL_IMU}; no IMU readings (no sensor model in this run)"
+
+
+@dataclass(frozen=True, eq=False)
+class ImuMount:
+    """One IMU of the suite as a log shows it: its frame, mounting and the white noise of one sample.
+
+    σ = N·√f_s (noise density N, sample rate f_s; :mod:`quadctl.sensors.triad`) per axis: the diagonal of the
+    covariances of the IMU messages (biases, scale factors and quantisation not included).
+    """
+
+    frame: str  # frame_id of the IMU, imu_<i>
+    part: str  # the scenario's part name ("" if unknown)
+    R_mount: np.ndarray  # (3, 3) IMU → body (v_body = R_mount v_imu)
+    r_mount: np.ndarray  # (3,) m, lever arm in the body frame
+    sigma_accel: np.ndarray  # (3,) m/s²
+    sigma_gyro: np.ndarray  # (3,) rad/s
+    sigma_mag: np.ndarray  # (3,) µT
+    has_mag: bool
+
+
+def imu_mounts(sc: Any) -> tuple[ImuMount, ...]:
+    """The :class:`ImuMount` of every IMU of a scenario's sensor suite (none without one)."""
+    suite = sc.plant.suite
+    if suite is None:
+        return ()
+    imus = suite.imus
+    spec = sc.spec.sensors.imu
+    parts = [e.part for e in spec] if len(spec) == imus.n else [""] * imus.n
+
+    def sigma(tr: Any) -> np.ndarray:
+        return np.asarray(tr.density) * np.sqrt(np.asarray(tr.rate))[:, None]
+
+    sa, sg, sm = sigma(imus.accel), sigma(imus.gyro), sigma(imus.mag)
+    return tuple(
+        ImuMount(
+            frame=f"imu_{i}",
+            part=parts[i],
+            R_mount=np.asarray(imus.R_mount[i], dtype=float),
+            r_mount=np.asarray(imus.r_mount[i], dtype=float),
+            sigma_accel=sa[i],
+            sigma_gyro=sg[i],
+            sigma_mag=sm[i],
+            has_mag=bool(imus.has_mag[i]),
+        )
+        for i in range(imus.n)
+    )
 
 
 @dataclass(frozen=True, eq=False)
@@ -69,6 +127,7 @@ class Flight:
     thrust_cmd: np.ndarray  # (N,) N, nominal model
     torque_cmd: np.ndarray  # (N, 3) N m, body, nominal model
     internals: dict[str, np.ndarray] = field(default_factory=dict)  # result.internals, each (N, ...)
+    imus: tuple[ImuMount, ...] = ()  # the IMUs of result.readings (none without readings)
 
     @staticmethod
     def of(
@@ -87,6 +146,16 @@ class Flight:
         """
         sc = scenario
         derived = _plant_series(result, sc)
+        readings = getattr(result, "readings", None)
+        imus = imu_mounts(sc) if readings is not None else ()
+        if readings is not None and len(imus) != readings.n_imu:
+            raise ValueError(
+                f"the result has readings of {readings.n_imu} IMU(s) but scenario {sc.name!r} has {len(imus)}: "
+                "log it with the scenario it was flown on"
+            )
+        fix = sc.plant.suite.fix if readings is not None and readings.p_fix is not None else None
+        if readings is not None and readings.p_fix is not None and fix is None:
+            raise ValueError(f"the result has position-fix readings but scenario {sc.name!r} has no [sensors.fix]")
         meta = {
             **result.meta(),
             "quadctl_version": quadctl.__version__,
@@ -95,14 +164,42 @@ class Flight:
             "overrides": _jsonable(overrides or {}),
             "scenario_spec": sc.spec.model_dump(mode="json"),
             "sensors": _fields(sc.plant.sensors),  # as flown (an experiment may swap the scenario's sensors)
-            "imu": imu_channel(sc.plant),
+            "imu": imu_channel(sc.plant, recorded=readings is not None),
+            "readings": _readings_meta(imus, readings, fix),
             "frames": "world ENU (x east, y north, z up), body FLU; REP-103 (docs/conventions.md)",
         }
-        return Flight(result=result, meta=meta, scenario_toml=scenario_toml(sc), internals=result.internals, **derived)
+        return Flight(
+            result=result,
+            meta=meta,
+            scenario_toml=scenario_toml(sc),
+            internals=result.internals,
+            imus=imus,
+            **derived,
+        )
 
     @property
     def n(self) -> int:
         return self.result.n
+
+
+def _readings_meta(imus: tuple[ImuMount, ...], readings: Any, fix: Any) -> dict[str, Any] | None:
+    """``meta["readings"]``: which sensor readings the log holds (None: none), whatever the format."""
+    if readings is None:
+        return None
+    return {
+        "imus": [
+            {
+                "frame": m.frame,
+                "part": m.part,
+                "magnetometer": m.has_mag,
+                "R_mount": m.R_mount.tolist(),
+                "lever_arm_m": m.r_mount.tolist(),
+            }
+            for m in imus
+        ],
+        "fix": {"age_s": float(fix.age)} if fix is not None else None,
+        "encoders": readings.encoders is not None,
+    }
 
 
 def scenario_toml(sc: Any) -> str:

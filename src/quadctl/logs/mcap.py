@@ -25,7 +25,7 @@ from quadctl.io import atomic_path
 from quadctl.logs import _wire
 from quadctl.logs.flight import Flight
 from quadctl.logs.table import Parts
-from quadctl.logs.topics import READ_TOPICS, build_topics, parts_from_messages
+from quadctl.logs.topics import build_topics, interleaved, parts_from_messages, read_topics
 
 __all__ = ["read", "write"]
 
@@ -70,10 +70,9 @@ def write(path: Path, fl: Flight) -> Path:
         for i, t in sorted(enumerate(topics), key=lambda it: it[1].latched, reverse=True):  # latched ones first
             if t.latched:
                 _add(w, chans[i], t.times, rows[i])
-        series = [(chans[i], rows[i], t.times) for i, t in enumerate(topics) if not t.latched]
-        for k in range(series[0][2].shape[0] if series else 0):  # interleaved in time order
-            for chan, data, times in series:
-                w.add_message(chan, log_time=int(times[k]), data=data[k], publish_time=int(times[k]), sequence=k)
+        for i, k in interleaved(topics):  # in time order
+            ns = int(topics[i].times[k])
+            w.add_message(chans[i], log_time=ns, data=rows[i][k], publish_time=ns, sequence=k)
         w.add_metadata("quadctl", {"json": json.dumps(meta, ensure_ascii=False), **{k: str(meta[k]) for k in _SHOWN}})
         w.add_metadata("scenario", {"name": str(meta["scenario"]), "toml": fl.scenario_toml})
         w.finish()
@@ -87,7 +86,8 @@ def _add(w: Writer, chan: int, times: np.ndarray, rows: list[bytes]) -> None:
 
 def read(path: Path) -> Parts:
     """The result's parts (:data:`~quadctl.logs.table.Parts`) of an MCAP log written by :func:`write`: the
-    topics of ``READ_TOPICS``, decoded with ``mcap_ros2``'s decoder (~0.3 ms a message: a long log takes a while)."""
+    topics of :func:`~quadctl.logs.topics.read_topics`, decoded with ``mcap_ros2``'s decoder (~0.3 ms a message:
+    a long log takes a while)."""
     meta: dict[str, Any] | None = None
     msgs: dict[str, list[Any]] = defaultdict(list)
     try:
@@ -96,12 +96,12 @@ def read(path: Path) -> Parts:
             for record in reader.iter_metadata():
                 if record.name == "quadctl":
                     meta = json.loads(record.metadata["json"])
+            if meta is None:
+                raise ConfigError("log file", str(path), "is not a quadctl flight log (no 'quadctl' metadata record)")
             for _schema, channel, _message, decoded in reader.iter_decoded_messages(
-                topics=list(READ_TOPICS), log_time_order=False
+                topics=read_topics(meta), log_time_order=False
             ):
                 msgs[channel.topic].append(decoded)
     except (McapError, ValueError, KeyError) as exc:
         raise ConfigError("log file", str(path), f"is not a readable MCAP file ({exc})") from None
-    if meta is None:
-        raise ConfigError("log file", str(path), "is not a quadctl flight log (no 'quadctl' metadata record)")
     return parts_from_messages(str(path), meta, msgs)

@@ -3,7 +3,11 @@
 One row per sample, one column per scalar, units in the names (``p_x_m``, ``v_x_m_s``, ``a_d_x_m_s2``,
 ``omega_x_rad_s``, ``torque_cmd_x_Nm``; quaternions ``q_w``… are (w, x, y, z), body FLU → world ENU; rotors
 1–4 in quadctl's numbering). Controller internals are ``ctrl_<key>`` (scalars) or ``ctrl_<key>_<i>`` (flattened
-row-major), without units: their units are the controller's (see its docstring).
+row-major), without units: their units are the controller's (see its docstring). A run with a sensor suite adds
+the readings its estimator was given, each IMU i in its own frame (``imu_<i>_accel_x_m_s2``,
+``imu_<i>_gyro_x_rad_s``, ``imu_<i>_mag_x_uT``; ``imu_<i>_valid`` and ``imu_<i>_mag_valid`` are 1 in the periods
+with a new sample, 0 else), the fix (``fix_p_x_m``, ``fix_v_x_m_s``, ``fix_valid``) and the encoders
+(``encoder_roll_deg``…): held values, NaN before a sensor's first sample (:class:`quadctl.results.Readings`).
 
 Metadata: Parquet keeps the run's metadata (JSON) and the scenario TOML in the schema metadata (keys ``quadctl``
 and ``scenario_toml``); CSV in leading comment lines, ``# quadctl: {json}`` and ``# scenario: <line>`` per TOML
@@ -26,8 +30,8 @@ from quadctl.logs.flight import Flight
 
 __all__ = ["columns", "read_csv", "read_parquet", "write_csv", "write_parquet"]
 
-#: (metadata, time series, internals): what quadctl.results.load builds a SimResult of.
-Parts = tuple[dict[str, Any], dict[str, np.ndarray], dict[str, np.ndarray]]
+#: (metadata, time series, internals, sensor readings): what quadctl.results.load builds a SimResult of.
+Parts = tuple[dict[str, Any], dict[str, np.ndarray], dict[str, np.ndarray], dict[str, np.ndarray]]
 
 _XYZ = ("x", "y", "z")
 _Q = ("w", "x", "y", "z")
@@ -66,6 +70,31 @@ def _vector_columns() -> list[tuple[str, tuple[str, ...], str, str]]:
 _ROTATIONS = (("R", "q_{}"), ("R_ref", "q_ref_{}"), ("R_c", "q_c_{}"))
 
 
+def _reading_columns(spec: dict[str, Any] | None) -> list[tuple[str, int | None, tuple[str, ...], str]]:
+    """(reading, IMU index or None, component names, column pattern) of the readings ``meta["readings"]`` lists
+    (:class:`quadctl.results.Readings`; a flag has no components)."""
+    if not spec:
+        return []
+    out: list[tuple[str, int | None, tuple[str, ...], str]] = []
+    for i, _imu in enumerate(spec["imus"]):
+        out += [
+            ("accel", i, _XYZ, f"imu_{i}_accel_{{}}_m_s2"),
+            ("gyro", i, _XYZ, f"imu_{i}_gyro_{{}}_rad_s"),
+            ("mag", i, _XYZ, f"imu_{i}_mag_{{}}_uT"),
+            ("imu_valid", i, (), f"imu_{i}_valid"),
+            ("mag_valid", i, (), f"imu_{i}_mag_valid"),
+        ]
+    if spec["fix"]:
+        out += [
+            ("p_fix", None, _XYZ, "fix_p_{}_m"),
+            ("v_fix", None, _XYZ, "fix_v_{}_m_s"),
+            ("fix_valid", None, (), "fix_valid"),
+        ]
+    if spec["encoders"]:
+        out += [("encoders", None, _RPY, "encoder_{}_deg")]
+    return out
+
+
 def _ctrl_name(key: str) -> str:
     return "ctrl_" + key.replace("/", "_")
 
@@ -92,6 +121,13 @@ def columns(fl: Flight) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         for i, c in enumerate(names):
             cols[c] = flat[:, i]
         layout.append({"key": key, "columns": names, "shape": list(a.shape[1:]), "dtype": a.dtype.str})
+    rd = r.readings.arrays() if r.readings is not None else {}
+    for name, i, parts, pattern in _reading_columns(fl.meta.get("readings")):
+        a = np.asarray(rd[name] if i is None else rd[name][:, i], dtype=float)
+        if not parts:
+            cols[pattern] = a
+        for j, part in enumerate(parts):
+            cols[pattern.format(part)] = a[:, j]
     return cols, {**fl.meta, "internals": {"columns": layout}}
 
 
@@ -109,9 +145,18 @@ def _parts(source: str, cols: dict[str, np.ndarray], meta: dict[str, Any]) -> Pa
         for row in meta["internals"]["columns"]:
             flat = np.stack([cols[c] for c in row["columns"]], 1)
             internals[row["key"]] = flat.reshape(flat.shape[0], *row["shape"]).astype(np.dtype(row["dtype"]))
+        per_imu: dict[str, list[np.ndarray]] = {}
+        readings: dict[str, np.ndarray] = {}
+        for name, i, parts, pattern in _reading_columns(meta.get("readings")):
+            a = np.stack([cols[pattern.format(p)] for p in parts], 1) if parts else cols[pattern] != 0
+            if i is None:
+                readings[name] = a
+            else:
+                per_imu.setdefault(name, []).append(a)
+        readings.update({name: np.stack(a, 1) for name, a in per_imu.items()})
     except KeyError as exc:
         raise ConfigError("log file", source, f"is not a quadctl flight table: no column {exc}") from None
-    return meta, arrays, internals
+    return meta, arrays, internals, readings
 
 
 def write_parquet(path: Path, fl: Flight) -> Path:
