@@ -3,14 +3,16 @@ written by the CLI (``flown``, slow: it compiles a closed loop)."""
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from quadctl.results import SimResult
+from quadctl.results import Readings, SimResult
 from quadctl.scenarios import Scenario, load_scenario
 from quadctl.sim import ExitStatus
 
@@ -73,7 +75,10 @@ def synthetic(mission: Scenario) -> SimResult:
 
 
 #: A short hover in wind, flown by ``flown``: airborne from t = 0 with a tilted start, motor lag, drag, CoM/CoP
-#: offsets, turbulence and a gust, so every derived series of the log is non-trivial.
+#: offsets, turbulence and a gust, so every derived series of the log is non-trivial. Its sensor suite (read by
+#: the ``truth`` estimator: the controller flies on the true state, so the physics is that of a run without one)
+#: gives the log readings of two IMUs: an MPU-9250 turned upside down and about z, with a magnetometer and a
+#: gyro bias, and a BMI088 slower than the loop, without one; a fix that drops samples; encoders.
 WINDY = """\
 name = "logs-windy-hover"
 description = "Hover at 1 m in turbulence and a gust (tests/logs)."
@@ -110,6 +115,28 @@ point = [0.0, 0.0, 1.0]
 [initial]
 position = [0.0, 0.0, 1.0]
 euler_deg = [5.0, -3.0, 10.0]
+
+[[sensors.imu]]
+part = "mpu9250"
+rotation_deg = [180.0, 0.0, 90.0]
+lever_arm = [0.03, 0.0, 0.05]
+gyro_bias = [0.01, -0.02, 0.005]
+
+[[sensors.imu]]
+part = "bmi088"
+rate = 200.0
+lever_arm = [-0.03, 0.01, 0.0]
+
+[sensors.fix]
+preset = "mocap"
+rate = 50.0
+dropout = 0.3
+
+[sensors.encoders]
+rate = 100.0
+
+[estimator]
+kind = "truth"
 """
 
 
@@ -128,3 +155,46 @@ def flown(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
         )
         sc = load_scenario(toml)
     return {"code": code, "npz": d / "logs-windy-hover-hover.npz", "mcap": d / "run.mcap", "scenario": sc}
+
+
+@pytest.fixture(scope="session")
+def windy(tmp_path_factory: pytest.TempPathFactory) -> Scenario:
+    """The scenario of ``flown`` (:data:`WINDY`), compiled, not flown."""
+    toml = tmp_path_factory.mktemp("windy") / "windy.toml"
+    toml.write_text(WINDY, encoding="utf-8")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return load_scenario(Path(toml))
+
+
+def held(values: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """``values`` (N, ...) held from each valid sample to the next, NaN before the first (as the loop holds them)."""
+    last = np.maximum.accumulate(np.where(valid, np.arange(valid.shape[0]), -1))
+    out = values[np.maximum(last, 0)].astype(float)
+    out[last < 0] = np.nan
+    return out
+
+
+@pytest.fixture(scope="session")
+def synthetic_sensed(synthetic: SimResult) -> SimResult:
+    """``synthetic`` with random sensor readings of :data:`WINDY`'s suite: IMU 0 every period with a magnetometer
+    every 5th, IMU 1 every other period without one, a fix whose first sample is lost, encoders."""
+    rng = np.random.default_rng(20261217)
+    n = synthetic.n
+    k = np.arange(n)
+    imu_valid = np.stack([np.ones(n, dtype=bool), k % 2 == 0], 1)
+    mag_valid = np.stack([k % 5 == 0, np.zeros(n, dtype=bool)], 1)
+    fix_valid = (rng.uniform(size=n) > 0.3) & (k > 0)
+    per_imu = lambda v, ok: np.stack([held(v[:, i], ok[:, i]) for i in range(2)], 1)  # noqa: E731
+    readings = Readings(
+        accel=per_imu(rng.standard_normal((n, 2, 3)) * 10, imu_valid),
+        gyro=per_imu(rng.standard_normal((n, 2, 3)), imu_valid),
+        mag=per_imu(rng.standard_normal((n, 2, 3)) * 50, mag_valid),
+        imu_valid=imu_valid,
+        mag_valid=mag_valid,
+        p_fix=held(rng.standard_normal((n, 3)) * 10, fix_valid),
+        v_fix=held(rng.standard_normal((n, 3)), fix_valid),
+        fix_valid=fix_valid,
+        encoders=rng.uniform(-35, 35, (n, 3)),
+    )
+    return dataclasses.replace(synthetic, readings=readings)

@@ -22,7 +22,7 @@ from quadctl.cli import EXIT_ERROR, main
 from quadctl.errors import ConfigError
 from quadctl.logs import _wire
 from quadctl.logs.flight import IDEAL_IMU, imu_channel, scenario_toml
-from quadctl.logs.topics import META_TOPIC, SCENARIO_TOPIC, TOPICS
+from quadctl.logs.topics import META_TOPIC, READING_TOPICS, SCENARIO_TOPIC, TOPICS
 from quadctl.results import ARRAY_FIELDS, SimResult
 from quadctl.scenarios import load_scenario
 
@@ -32,8 +32,8 @@ SUFFIXES = (".mcap", ".bag", ".parquet", ".csv")
 
 
 def assert_same_run(a: SimResult, b: SimResult, atol: float = 1e-12) -> None:
-    """Every time series and internal of ``a`` equals ``b``'s to ``atol`` (same shapes and dtypes), and the
-    metadata is equal."""
+    """Every time series, internal and sensor reading of ``a`` equals ``b``'s to ``atol`` (same shapes and dtypes;
+    NaN where the other has NaN), and the metadata is equal."""
     for k in ARRAY_FIELDS:
         x, y = getattr(a, k), getattr(b, k)
         assert x.shape == y.shape, k
@@ -44,6 +44,13 @@ def assert_same_run(a: SimResult, b: SimResult, atol: float = 1e-12) -> None:
         np.testing.assert_allclose(a.internals[k], b.internals[k], atol=atol, rtol=0, err_msg=k)
     for k in ("scenario", "controller", "seed", "status", "t_end", "message", "phases", "attitude_only"):
         assert getattr(a, k) == getattr(b, k), k
+    assert (a.readings is None) == (b.readings is None)
+    if a.readings is not None:
+        ra, rb = a.readings.arrays(), b.readings.arrays()
+        assert ra.keys() == rb.keys()
+        for k in ra:
+            assert ra[k].shape == rb[k].shape and ra[k].dtype == rb[k].dtype, k
+            np.testing.assert_allclose(ra[k], rb[k], atol=atol, rtol=0, err_msg=f"readings.{k}")
 
 
 @pytest.fixture(scope="module")
@@ -100,7 +107,7 @@ def test_mcap_schemas_validate_and_decode(written, synthetic, mission) -> None:
         assert obj is not None
         counts[channel.topic] = counts.get(channel.topic, 0) + 1
     assert counts == {t: (1 if t in (META_TOPIC, SCENARIO_TOPIC) else synthetic.n) for t in topics}
-    imu = [o for _, c, _, o in decoded if c.topic == "/imu"]
+    imu = [o for _, c, _, o in decoded if c.topic == "/imu/ideal"]
     np.testing.assert_allclose(
         [[m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z] for m in imu], synthetic.omega, atol=1e-15
     )
@@ -262,6 +269,7 @@ def test_flown_logs_equal_the_npz(flown, tmp_path: Path) -> None:
     npz = results.load(flown["npz"])
     sc = flown["scenario"]
     assert npz.n == round(sc.duration / sc.timing.control_dt)
+    assert npz.readings is not None and npz.readings.n_imu == 2  # the readings come back too (assert_same_run)
     assert_same_run(results.load(flown["mcap"]), npz)
     bag = logs.write(tmp_path / "run.bag", npz, sc)
     assert_same_run(results.load(bag), npz)
@@ -274,7 +282,7 @@ def test_flown_log_holds_the_physics(flown) -> None:
     with open(flown["mcap"], "rb") as f:
         reader = make_reader(f, decoder_factories=[DecoderFactory()])
         msgs: dict[str, list] = {}
-        for _s, c, _m, o in reader.iter_decoded_messages(topics=["/imu", "/disturbance"]):
+        for _s, c, _m, o in reader.iter_decoded_messages(topics=["/imu/ideal", "/disturbance"]):
             msgs.setdefault(c.topic, []).append(o)
         meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
     assert "logs-windy-hover" in meta["scenario"]["toml"]
@@ -282,7 +290,9 @@ def test_flown_log_holds_the_physics(flown) -> None:
     sc = flown["scenario"]
     a = np.gradient(r.v, sc.timing.control_dt, axis=0)[5:-5]
     sf = np.einsum("nji,nj->ni", r.R[5:-5], a + np.array([0.0, 0.0, 9.81]))
-    imu = np.array([[m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z] for m in msgs["/imu"]])
+    imu = np.array(
+        [[m.linear_acceleration.x, m.linear_acceleration.y, m.linear_acceleration.z] for m in msgs["/imu/ideal"]]
+    )
     assert np.abs(sf - [0, 0, 9.81]).max() > 0.1  # the vehicle does accelerate
     np.testing.assert_allclose(imu[5:-5], sf, atol=5e-3)
     wind = np.array([[m.wind.x, m.wind.y, m.wind.z] for m in msgs["/disturbance"]])
@@ -295,7 +305,7 @@ def test_flown_log_holds_the_physics(flown) -> None:
 
 def test_docs_list_every_topic() -> None:
     text = (Path(__file__).parents[2] / "docs" / "logs.md").read_text(encoding="utf-8")
-    for topic, (msgtype, _) in TOPICS.items():
+    for topic, (msgtype, _) in {**TOPICS, **READING_TOPICS}.items():
         assert f"| `{topic}` | `{msgtype}` |" in text, topic
 
 
@@ -320,11 +330,12 @@ def test_experiment_runs_write_one_log_each(flown, tmp_path: Path) -> None:
     [
         ("paper-mission", "no sensor model"),
         ("paper-testbed", "white-noise state model"),
-        ("paper-mission-estimated", "sensor suite"),
+        ("paper-mission-estimated", "the readings the estimator was given: /imu_<i>/data and /imu_<i>/mag, i = 0..1"),
     ],
 )
 def test_meta_says_what_the_imu_channel_is(name: str, says: str) -> None:
-    """The IMU channel is the ideal IMU; the metadata says whether the estimator read a sensor model instead."""
+    """Every log has the ideal IMU; the metadata says where the readings the estimator was given are, or what it
+    read instead."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the paper's inertia (errata E22)
         text = imu_channel(load_scenario(name).plant)
