@@ -27,7 +27,8 @@ key               shape         meaning [unit]
 ``euler``         (N, 3)        ZYX Euler angles (roll, pitch, yaw) of ``R`` [deg]
 ``euler_c``       (N, 3)        ZYX Euler angles of ``R_c`` [deg]
 ``internals/K``   (N, ...)      controller internal ``K`` (one key per internal; nested dicts joined by ``/``)
-``readings/K``    (N, ...)      sensor reading ``K`` of :class:`Readings` (runs with a sensor suite only)
+``readings/K``    (N, ...)      sensor reading ``K`` of :class:`Readings` (runs with a sensor suite only; in a
+                                decimated file a ``*_valid`` flag says a new sample came since the last kept one)
 ``meta``          () str        JSON: ``format`` (= :data:`FORMAT`), ``quadctl_version``, ``scenario``,
                                 ``controller``, ``seed``, ``status`` (ExitStatus name), ``t_end`` [s],
                                 ``message``, ``phases`` ([[name, t0, t1], ...] [s]), ``attitude_only``,
@@ -121,9 +122,21 @@ class Readings:
         """(n_imu,) bool: which IMUs have a magnetometer."""
         return ~np.all(np.isnan(self.mag), axis=(0, 2)) if self.mag.shape[0] else np.zeros(self.n_imu, dtype=bool)
 
-    def arrays(self) -> dict[str, np.ndarray]:
-        """The recorded series by name (:data:`READING_FIELDS` order, the absent ones left out)."""
-        return {k: getattr(self, k) for k in READING_FIELDS if getattr(self, k) is not None}
+    def arrays(self, every: int = 1) -> dict[str, np.ndarray]:
+        """The recorded series by name (:data:`READING_FIELDS` order, the absent ones left out); with ``every`` > 1
+        every ``every``-th sample, a ``*_valid`` flag then saying whether a new sample came since the last kept
+        one (so the held values still follow from the flags)."""
+        out = {}
+        for k in READING_FIELDS:
+            a = getattr(self, k)
+            if a is None:
+                continue
+            if k.endswith("_valid") and every > 1:
+                c = np.cumsum(a, axis=0)[::every]
+                out[k] = np.diff(c, axis=0, prepend=np.zeros_like(c[:1])) > 0
+            else:
+                out[k] = a[::every]
+        return out
 
     @staticmethod
     def of_record(rec: dict[str, Any], encoders: Any = None) -> Readings:
@@ -321,7 +334,7 @@ class SimResult:
         arrays = {k: np.asarray(getattr(self, k))[::every] for k in ARRAY_FIELDS}
         arrays.update({f"internals/{k}": np.asarray(self.internals[k])[::every] for k in keep})
         if self.readings is not None:
-            arrays.update({f"readings/{k}": a[::every] for k, a in self.readings.arrays().items()})
+            arrays.update({f"readings/{k}": a for k, a in self.readings.arrays(every).items()})
         meta = self.meta() | ({"every": every} if every > 1 else {})
         arrays["meta"] = np.asarray(json.dumps(meta, ensure_ascii=False))
         return write_atomic(path, lambda fh: np.savez_compressed(fh, **arrays))
@@ -330,7 +343,7 @@ class SimResult:
         """Exact equality of metadata and every array (NaNs equal)."""
         if not isinstance(other, SimResult):
             return NotImplemented
-        scalars = [f.name for f in fields(self) if f.name not in ARRAY_FIELDS and f.name != "internals"]
+        scalars = [f.name for f in fields(self) if f.name not in (*ARRAY_FIELDS, "internals", "readings")]
         return (
             all(getattr(self, k) == getattr(other, k) for k in scalars)
             and all(_same(getattr(self, k), getattr(other, k)) for k in ARRAY_FIELDS)

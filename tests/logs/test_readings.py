@@ -84,7 +84,20 @@ def test_npz_keeps_the_readings(synthetic_sensed, tmp_path: Path) -> None:
         readings=dataclasses.replace(synthetic_sensed.readings, gyro=synthetic_sensed.readings.gyro + 1e-9),
     )
     assert changed != back  # the comparison can fail
-    assert results.load(synthetic_sensed.save(tmp_path / "every3.npz", every=3)).readings.accel.shape[0] == 14
+
+
+def test_a_decimated_file_keeps_the_held_readings(synthetic_sensed, windy, tmp_path: Path) -> None:
+    """Every 3rd sample: a flag says a new sample came since the last kept one, so a log of the decimated result
+    (messages at the flagged samples only, held in between) reads back as it."""
+    rd = synthetic_sensed.readings
+    dec = results.load(synthetic_sensed.save(tmp_path / "every3.npz", every=3))
+    assert dec.n == 14 and dec.readings.accel.shape == (14, 2, 3)
+    np.testing.assert_array_equal(dec.readings.accel, rd.accel[::3])
+    k = np.arange(1, 14) * 3
+    expect = [rd.fix_valid[j - 2 : j + 1].any() for j in k]
+    np.testing.assert_array_equal(dec.readings.fix_valid, [rd.fix_valid[0], *expect])
+    assert dec.readings.fix_valid.sum() > rd.fix_valid[::3].sum()  # not just every 3rd flag
+    assert_same_run(results.load(logs.write(tmp_path / "every3.bag", dec, windy)), dec)  # held from its messages
 
 
 @pytest.mark.slow

@@ -145,7 +145,6 @@ class Flight:
         period, the quadctl version and what the IMU channel is.
         """
         sc = scenario
-        derived = _plant_series(result, sc)
         readings = getattr(result, "readings", None)
         imus = imu_mounts(sc) if readings is not None else ()
         if readings is not None and len(imus) != readings.n_imu:
@@ -156,6 +155,7 @@ class Flight:
         fix = sc.plant.suite.fix if readings is not None and readings.p_fix is not None else None
         if readings is not None and readings.p_fix is not None and fix is None:
             raise ValueError(f"the result has position-fix readings but scenario {sc.name!r} has no [sensors.fix]")
+        derived = _plant_series(result, sc)
         meta = {
             **result.meta(),
             "quadctl_version": quadctl.__version__,
@@ -166,7 +166,7 @@ class Flight:
             "sensors": _fields(sc.plant.sensors),  # as flown (an experiment may swap the scenario's sensors)
             "imu": imu_channel(sc.plant, recorded=readings is not None),
             "readings": _readings_meta(imus, readings, fix),
-            "frames": "world ENU (x east, y north, z up), body FLU; REP-103 (docs/conventions.md)",
+            "frames": "world ENU (x east, y north, z up), body FLU, IMU i imu_<i>; REP-103, REP-145 (conventions.md)",
         }
         return Flight(
             result=result,
