@@ -216,5 +216,5 @@ def test_flown_readings_are_the_sensors_in_their_frames(flown) -> None:
     field = vec(msgs["/imu_0/mag"], "magnetic_field") * 1e6
     k = np.flatnonzero(r.readings.mag_valid[:, 0])
     m_body = np.einsum("nji,j->ni", r.R[k], np.asarray(sc.plant.suite.imus.field))
-    np.testing.assert_allclose(field @ R_m.T, m_body, atol=2.5)
+    np.testing.assert_allclose(field @ R_m.T, m_body, atol=3.5)  # µT: 0.6 µT noise, 0.15 µT steps, 300 values
     assert np.abs(field - m_body).max() > 20.0  # the raw field is not in the body frame
