@@ -299,7 +299,7 @@ def reading_topics(fl: Flight, ros_version: int) -> list[Topic]:
             "linear_acceleration": _vec(rd.accel[k, i]),
             "linear_acceleration_covariance": _diag(m.sigma_accel),
         }
-        out.append(Topic(data, "sensor_msgs/msg/Imu", imu, ns[k]))
+        out.append(Topic(data, READING_TOPICS["/imu_<i>/data"][0], imu, ns[k]))
         if m.has_mag:
             k = np.flatnonzero(rd.mag_valid[:, i])
             field = {
@@ -307,7 +307,7 @@ def reading_topics(fl: Flight, ros_version: int) -> list[Topic]:
                 "magnetic_field": _vec(rd.mag[k, i] * _TESLA_PER_UT),
                 "magnetic_field_covariance": _diag(m.sigma_mag * _TESLA_PER_UT),
             }
-            out.append(Topic(mag, "sensor_msgs/msg/MagneticField", field, ns[k]))
+            out.append(Topic(mag, READING_TOPICS["/imu_<i>/mag"][0], field, ns[k]))
     if rd.p_fix is not None:
         k = np.flatnonzero(rd.fix_valid)
         hw = _header(ns[k], W, ros_version)
