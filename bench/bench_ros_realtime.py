@@ -4,7 +4,8 @@ Runs ``quadctl ros testbed --realtime`` for ``--duration`` wall seconds (a rosco
 three nodes and the recorder) and prints the timing summary: deadline misses (a command not at the testbed
 before the next sample), end-to-end latency IMU message → motor command, period jitter. The baseline, measured in
 the same run, is the in-process cost of one period without middleware (controller core step + rig reading and
-physics, :func:`quadctl.node.fly`); the ratio latency p50 / baseline is what the middleware and the processes add.
+physics: the loop of :func:`quadctl.node.fly` in steady state, each part timed); the ratio latency p50 / baseline
+is what the middleware and the processes add.
 
     PYTHONPATH=src python bench/bench_ros_realtime.py [--duration 30] [--rate 100] [--controller adsc]
 """
@@ -16,7 +17,7 @@ import os
 import tempfile
 import time
 
-from quadctl.node import ControllerCore, fly
+from quadctl.node import ControllerCore, GimbalRig, schedule
 from quadctl.ros.cli import fly_graph, format_summary
 from quadctl.ros.setup import GraphSettings, build_controller, build_scenario, esc_for
 
@@ -24,15 +25,29 @@ from quadctl.ros.setup import GraphSettings, build_controller, build_scenario, e
 TARGET_MISS_FRACTION = 0.01
 
 
-def in_process_period_s(s: GraphSettings, n: int = 300) -> float:
-    """Seconds per period of the middleware-free lock-step loop (compiled before timing)."""
-    sc = build_scenario(GraphSettings(controller=s.controller, rate=s.rate, duration=n / s.rate))
+def in_process_period_s(s: GraphSettings, n: int = 300, warm: int = 20) -> dict[str, float]:
+    """Seconds per period of the middleware-free lock-step loop in steady state (one rig and one core, both
+    compiled and warmed up before timing), in total and split into the rig's sensor reading, the controller core's
+    step and the rig's physics period."""
+    sc = build_scenario(GraphSettings(controller=s.controller, rate=s.rate, duration=(n + warm) / s.rate))
     esc = esc_for(sc)
     core = ControllerCore(build_controller(s, sc), sc.timing.control_dt, esc)
-    fly(sc, core, esc, n=5)
-    t0 = time.perf_counter()
-    fly(sc, core, esc, n=n)
-    return (time.perf_counter() - t0) / n
+    rig = GimbalRig(sc, esc)
+    rig.warm_up()
+    q_ref = schedule(sc, n + warm)
+    split = {"reading": 0.0, "core step": 0.0, "physics": 0.0}
+    for k in range(n + warm):
+        t0 = time.perf_counter()
+        r = rig.reading()
+        t1 = time.perf_counter()
+        out = core.step(r.sample(), q_ref[k])
+        t2 = time.perf_counter()
+        rig.advance([(r.t, out.pwm)])
+        t3 = time.perf_counter()
+        if k >= warm:
+            for name, dt in zip(split, (t1 - t0, t2 - t1, t3 - t2), strict=True):
+                split[name] += dt / n
+    return {"period": sum(split.values()), **split}
 
 
 def main() -> None:
@@ -43,7 +58,8 @@ def main() -> None:
     a = p.parse_args()
     s = GraphSettings(controller=a.controller, duration=a.duration, rate=a.rate, realtime=True, record=True)
     print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at start")
-    base = in_process_period_s(s)
+    split = in_process_period_s(s)
+    base = split["period"]
     with tempfile.TemporaryDirectory(prefix="bench-ros-") as tmp:
         run = fly_graph(s, tmp)
     print(format_summary(run))
@@ -55,6 +71,7 @@ def main() -> None:
         f"{budget * 1e3:g} ms budget; latency p50 / baseline = {lat / base:.1f}x, latency p50 / budget = "
         f"{lat / budget:.2f}x"
     )
+    print("baseline split: " + ", ".join(f"{k} {v * 1e3:.3f} ms" for k, v in split.items() if k != "period"))
     verdict = "met" if tm["miss_fraction"] < TARGET_MISS_FRACTION else "NOT met"
     print(
         f"target < {100 * TARGET_MISS_FRACTION:g} % missed deadlines at {a.rate:g} Hz over {a.duration:g} s: "

@@ -62,6 +62,7 @@ __all__ = [
     "GimbalRig",
     "MotorOutput",
     "NoisyTruth",
+    "Packing",
     "RigReading",
     "Sample",
     "check_quaternion",
@@ -242,11 +243,57 @@ def _control_step(
     return cmd, cstate, est
 
 
+def _packed_step(packing: Packing, step: Callable[..., tuple[Command, Any, Any]], *args: Any) -> tuple[Array, Any, Any]:
+    """:func:`_control_step` with its command packed into one vector (:class:`Packing`)."""
+    cmd, cstate, est = step(*args)
+    return packing.pack(cmd), cstate, est
+
+
 def _init_states(
     controller: Controller, estimator: Estimator, point: Array, inputs: tuple[Array, ...], q_ref: Array
 ) -> tuple[Any, Any]:
     meas = measurements(*inputs)
     return estimator.init(meas.truth, meas), controller.init(meas.truth, attitude_reference(q_ref, point))
+
+
+# --------------------------------------------------------------------------------------------------------------
+# One transfer per call
+# --------------------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Packing:
+    """A pytree of arrays as one flat float vector: packed on the device inside the compiled step, unpacked with
+    NumPy on the host. A node's period then costs one transfer each way instead of one per leaf (the controller's
+    command with its internals has ~20 leaves; each transfer is a round trip through JAX's dispatch, bench/).
+    Integer and boolean leaves travel exactly (their values are far below 2^24)."""
+
+    treedef: Any
+    shapes: tuple[tuple[int, ...], ...]
+    dtypes: tuple[Any, ...]
+
+    @staticmethod
+    def of(tree: Any) -> Packing:
+        """The packing of trees shaped like ``tree`` (arrays or ``jax.ShapeDtypeStruct``)."""
+        leaves, treedef = jax.tree_util.tree_flatten(tree)
+        return Packing(treedef, tuple(tuple(a.shape) for a in leaves), tuple(np.dtype(a.dtype) for a in leaves))
+
+    def pack(self, tree: Any) -> Array:
+        """The leaves raveled and concatenated (inside a compiled function)."""
+        leaves = jax.tree_util.tree_leaves(tree)
+        dtype = jnp.result_type(float)
+        return jnp.concatenate([jnp.ravel(a).astype(dtype) for a in leaves])
+
+    def unpack(self, flat: np.ndarray) -> Any:
+        """The tree back, with NumPy leaves of the original shapes and dtypes."""
+        ends = np.cumsum([math.prod(s) for s in self.shapes])
+        parts = np.split(np.asarray(flat), ends[:-1])
+        leaves = [a.reshape(s).astype(d) for a, s, d in zip(parts, self.shapes, self.dtypes, strict=True)]
+        return jax.tree_util.tree_unflatten(self.treedef, leaves)
+
+
+def _packed(packing: Packing, f: Callable[..., Any], *args: Any) -> Array:
+    return packing.pack(f(*args))
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -295,11 +342,15 @@ class ControllerCore:
         self._streak = 0  # consecutive refused samples
         self._est: Any = None
         self._cstate: Any = None
-        # compiled once per core, the controller, estimator and rate baked in (fewer leaves to pass per call)
-        self._step = jax.jit(functools.partial(_control_step, self.controller, self.estimator, dt=self.control_dt))
+        # compiled once per core, the controller, estimator and rate baked in (fewer leaves to pass per call); the
+        # command comes back as one packed vector (Packing)
+        step = functools.partial(_control_step, self.controller, self.estimator, dt=self.control_dt)
         self._init = jax.jit(functools.partial(_init_states, self.controller, self.estimator, self.point))
         level = np.array([1.0, 0.0, 0.0, 0.0])
         warm = Sample(0.0, level, np.zeros(3), np.array([0.0, 0.0, 9.81]), np.zeros(3), np.zeros(4))
+        shapes = jax.eval_shape(step, *self._states(warm, level), self._inputs(warm), level, self.point)
+        self._command = Packing.of(shapes[0])
+        self._step = jax.jit(functools.partial(_packed_step, self._command, step))
         cmd, _, _ = self._compiled(self._inputs(warm), level, *self._states(warm, level))
         safe = safe_command(controller.nominal, cmd.internals)
         self._last = self._output(0.0, safe, held=True)
@@ -316,10 +367,11 @@ class ControllerCore:
         return self._est, self._cstate
 
     def _compiled(self, inputs: tuple[Any, ...], q_ref: Any, est: Any, cstate: Any) -> tuple[Command, Any, Any]:
-        return self._step(est, cstate, inputs, q_ref, self.point)
+        """The step: the command on the host (NumPy leaves, one transfer), the new states on the device."""
+        flat, cstate, est = self._step(est, cstate, inputs, q_ref, self.point)
+        return self._command.unpack(np.asarray(flat)), cstate, est
 
-    def _output(self, t: float, cmd: Command, held: bool) -> MotorOutput:
-        host = jax.device_get(cmd)  # one transfer of the whole command
+    def _output(self, t: float, host: Command, held: bool) -> MotorOutput:
         omega = np.asarray(host.omega_cmd, dtype=float)
         return MotorOutput(
             t=float(t),
@@ -494,7 +546,9 @@ class GimbalRig:
         self._armed = False  # motors follow the commands (armed by the first one, disarmed by the watchdog)
         self.applied = np.zeros((0, 4))  # (n_sub, 4) Ω_cmd of the last period's physics steps [rad/s]
         # compiled once per rig, the plant baked in
-        self._read = jax.jit(functools.partial(_read, sc.plant))
+        read = functools.partial(_read, sc.plant)
+        self._reading = Packing.of(jax.eval_shape(read, self.x, self.key, np.int32(0)))
+        self._read = jax.jit(functools.partial(_packed, self._reading, read))
         self._integrate = jax.jit(functools.partial(_integrate, sc.plant, dt=self.dt))
 
     @property
@@ -507,8 +561,8 @@ class GimbalRig:
         jax.block_until_ready(self._integrate(self.x, np.zeros((self.n_sub, 4)), np.float64(self.t)))
 
     def reading(self) -> RigReading:
-        q_imu, gyro, accel, mag, eul, Omega, q_true, omega_true = jax.device_get(
-            self._read(self.x, self.key, np.int32(self.k))
+        q_imu, gyro, accel, mag, eul, Omega, q_true, omega_true = self._reading.unpack(
+            np.asarray(self._read(self.x, self.key, np.int32(self.k)))
         )
         enc = np.radians(encoder_reading(eul))
         return RigReading(

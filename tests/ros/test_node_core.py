@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import threading
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -14,6 +16,7 @@ from quadctl.node import (
     ControllerCore,
     Esc,
     GimbalRig,
+    Packing,
     Sample,
     check_sample,
 )
@@ -143,3 +146,19 @@ def test_command_schedule_reports_an_unknown_schedule():
     q, known = cs.in_effect(2.0, wait=0.01)  # in effect so far, but a later one may still come
     assert not known
     np.testing.assert_array_equal(q, quat_about_z(5.0))
+
+
+def test_packing_carries_a_tree_in_one_vector_exactly() -> None:
+    """What the compiled node steps return: one flat vector that unpacks into the tree's shapes, dtypes, values."""
+    tree = {
+        "R": jnp.arange(9.0).reshape(3, 3) / 7.0,
+        "n": {"count": jnp.int32(123_457), "flags": jnp.array([True, False, True])},
+        "s": jnp.asarray(-1e-300),
+    }
+    packing = Packing.of(jax.eval_shape(lambda: tree))
+    flat = jax.jit(packing.pack)(tree)
+    assert flat.shape == (9 + 1 + 3 + 1,)
+    back = packing.unpack(np.asarray(flat))
+    for a, b in zip(jax.tree_util.tree_leaves(tree), jax.tree_util.tree_leaves(back), strict=True):
+        assert isinstance(b, np.ndarray) and b.dtype == a.dtype and b.shape == a.shape
+        np.testing.assert_array_equal(b, np.asarray(a))
