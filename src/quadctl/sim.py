@@ -5,7 +5,8 @@
 * Control: every ``n_sub`` physics steps (``control_dt = n_sub·dt``), zero-order hold of the rotor command.
   Each control period is sensors → estimator → controller: the sensor suite (:mod:`quadctl.sensors`) reports
   :class:`~quadctl.estimation.base.Measurements` of the true state, the plant's estimator turns them into the
-  estimate x̂ the controller reads; the records keep the true state (``"x"``) beside the estimate (``"x_hat"``).
+  estimate x̂ the controller reads; the records keep the true state (``"x"``) beside the estimate (``"x_hat"``)
+  and, with a sensor suite, the measurements the estimator was given (``"meas"``, :func:`measurement_record`).
 * Ground (position mode): if z < 0 then z = 0, v_z = max(v_z, 0), v_xy = 0 (spec §1.7); a plant with
   ``ground_contact=False`` flies through z = 0 (free flight everywhere, e.g. a start below the origin).
 * Exit status: the run never raises inside the loop. Each control period checks the new state; on NaN/inf,
@@ -36,6 +37,7 @@ from quadctl._jax import all_finite, once, pytree_dataclass, small_norm, static,
 from quadctl.controllers.base import Controller
 from quadctl.disturbances import Disturbances, Forcing
 from quadctl.errors import ConfigError
+from quadctl.estimation.base import Measurements
 from quadctl.estimation.truth import NoisyTruth
 from quadctl.faults import Faults
 from quadctl.model import QuadrotorParams, State
@@ -53,8 +55,10 @@ MAX_RATE = 200.0
 CRASH_SPEED = 2.0
 #: Control periods per iteration of the compiled time loop (loop overhead vs compile time; measured best at 1–2).
 SCAN_UNROLL = 1
-#: Control periods whose sensor noise is drawn in one vectorised call (:func:`scan_periods`).
+#: Most control periods whose sensor noise is drawn in one vectorised call (:func:`scan_periods`).
 NOISE_BLOCK = 128
+#: Smallest block :func:`noise_block_size` accepts before it falls back to blocks of NOISE_BLOCK and a remainder.
+NOISE_BLOCK_MIN = 32
 #: Tilt [rad] at ground contact above which the vehicle has crashed.
 CRASH_TILT = math.radians(60.0)
 
@@ -265,6 +269,24 @@ def sense(
     return plant.suite.sample(sensing, x, k, dt_c, plant.params.g, d.suite, x_meas)
 
 
+def measurement_record(meas: Measurements, suite: SensorSuite) -> dict[str, Array]:
+    """What a run whose plant has a sensor suite records of one period's measurements (``record["meas"]``): the
+    numbers its estimator was given (:class:`~quadctl.estimation.base.Measurements`), the fix only if the suite
+    has one. A plant without a suite records none (its compiled loop is unchanged)."""
+    rec = {
+        "accel": meas.accel,  # (n_imu, 3) m/s², each IMU's frame, held between its samples
+        "gyro": meas.gyro,  # (n_imu, 3) rad/s, each IMU's frame
+        "mag": meas.mag,  # (n_imu, 3) µT, each IMU's frame
+        "imu_valid": meas.imu_valid,  # (n_imu,) bool, a new accelerometer/gyro sample this period
+        "mag_valid": meas.mag_valid,  # (n_imu,) bool, a new magnetometer sample (False: none, or no magnetometer)
+    }
+    if suite.fix is not None:
+        rec["p_fix"] = meas.p_fix  # (3,) m, world
+        rec["v_fix"] = meas.v_fix  # (3,) m/s, world
+        rec["fix_valid"] = meas.fix_valid  # () bool, a new fix arrived this period
+    return rec
+
+
 def init_carry(controller: Controller, trajectory: Any, x0: State, key: Array, plant: Plant | None = None) -> Carry:
     """Initial loop state at t = 0. ``plant`` is needed when it keeps a state: sensor faults, a sensor suite or a
     stateful estimator (whose ``init`` reads the measurements of period 0)."""
@@ -333,6 +355,8 @@ def control_period(
     record = {"t": t, "x": carry.x, "x_hat": x_hat, "ref": ref, "cmd": cmd, "status": status}
     if sensing is not None and sensing.encoders is not None:
         record["encoders"] = sensing.encoders  # (3,) deg, the testbed's truth
+    if plant.suite is not None:
+        record["meas"] = measurement_record(meas, plant.suite)
     new = Carry(
         k=carry.k + 1,
         x=keep(x_new, carry.x),
@@ -372,6 +396,17 @@ def advance(
     return scan_periods(step, carry, n, noise_source(plant))
 
 
+def noise_block_size(n: int) -> int:
+    """Periods per noise block for a scan of ``n`` periods: the largest divisor of ``n`` up to :data:`NOISE_BLOCK`
+    when it is at least :data:`NOISE_BLOCK_MIN` (one scan, one copy of the step in the program: 1,000 periods are
+    8 blocks of 125), else :data:`NOISE_BLOCK` (then the remainder is a second scan, which compiles the step twice:
+    a noisy mission's chunk compiled in 10 s instead of 5 s that way, bench/README)."""
+    if n <= NOISE_BLOCK:
+        return n
+    best = max(d for d in range(1, NOISE_BLOCK + 1) if n % d == 0)
+    return best if best >= NOISE_BLOCK_MIN else NOISE_BLOCK
+
+
 def scan_periods(
     step: Callable[[Any, Array | None], tuple[Any, Any]],
     init: Any,
@@ -381,9 +416,9 @@ def scan_periods(
 ) -> tuple[Any, Any]:
     """``lax.scan`` of ``step(c, noise) -> (c, y)`` over n control periods (``carry_of(c)`` is the sim Carry).
 
-    With noisy sensors the draws of :data:`NOISE_BLOCK` periods are made at once (``sensors.noise_block``: the
-    white-noise model's :meth:`Sensors.noise_block`, or :func:`noise_source`'s, which adds the sensor suite's;
-    the same numbers as one draw per period) and scanned over; otherwise ``noise`` is None.
+    With noisy sensors the draws of a block of periods (:func:`noise_block_size`) are made at once
+    (``sensors.noise_block``: the white-noise model's :meth:`Sensors.noise_block`, or :func:`noise_source`'s, which
+    adds the sensor suite's; the same numbers as one draw per period) and scanned over; otherwise ``noise`` is None.
     """
     if not sensors.noisy:
         return jax.lax.scan(lambda c, _: step(c, None), init, None, length=n, unroll=SCAN_UNROLL)
@@ -395,11 +430,12 @@ def scan_periods(
 
         return run
 
-    n_blocks, rest = divmod(n, NOISE_BLOCK)
+    m = noise_block_size(n)
+    n_blocks, rest = divmod(n, m)
     c, parts = init, []
     if n_blocks:
-        c, ys = jax.lax.scan(block(NOISE_BLOCK), c, None, length=n_blocks)
-        parts.append(jax.tree_util.tree_map(lambda a: a.reshape(n_blocks * NOISE_BLOCK, *a.shape[2:]), ys))
+        c, ys = jax.lax.scan(block(m), c, None, length=n_blocks)
+        parts.append(jax.tree_util.tree_map(lambda a: a.reshape(n_blocks * m, *a.shape[2:]), ys))
     if rest:
         c, ys = block(rest)(c, None)
         parts.append(ys)

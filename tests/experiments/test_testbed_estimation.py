@@ -1,5 +1,6 @@
 """The testbed's estimation comparison (the paper's: the estimate against the encoders): how it is computed, and
-the issue's target on the default testbed, read from the shared quick reproduction (no runs of its own)."""
+the issue's target on the default testbed, read from the shared quick reproduction (the ``quick_report`` fixture of
+tests/experiments_quick.py; no runs of its own)."""
 
 from __future__ import annotations
 
@@ -8,18 +9,12 @@ import io
 
 import numpy as np
 import pytest
-from experiments_quick import quick_reproduction
 
 from quadctl.experiments.report import Reproduction
 from quadctl.experiments.testbed_exp import AXES, estimation_errors
 
 #: The issue's target: RMS error of the attitude estimate against the encoders [deg] per axis.
 RMS_TARGET_DEG = {"roll": 1.0, "pitch": 1.0, "yaw": 3.0}
-
-
-@pytest.fixture(scope="session")
-def quick_report(tmp_path_factory: pytest.TempPathFactory) -> Reproduction:
-    return quick_reproduction(tmp_path_factory)
 
 
 def test_errors_are_wrapped_and_time_weighted() -> None:
