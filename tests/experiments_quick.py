@@ -25,8 +25,8 @@ if TYPE_CHECKING:
 
 #: Seed of the shared quick reproduction.
 QUICK_SEED = 0
-#: Written into the shared reproduction's folder once every file of it is there.
-DONE = ".done"
+#: Written beside the shared reproduction's folder once every file of it is there.
+DONE = "quick-report.done"
 
 _CACHE: dict[str, Reproduction] = {}
 
@@ -62,11 +62,11 @@ def quick_reproduction(tmp_path_factory: pytest.TempPathFactory) -> Reproduction
     is also the shared one that :func:`quick_report_dir` returns."""
     if "rep" not in _CACHE:
         with _locked(_shared_root(tmp_path_factory)) as shared:
-            if (shared / DONE).exists():  # another worker's: make this worker's own
+            if (shared.parent / DONE).exists():  # another worker's: make this worker's own
                 _CACHE["rep"] = _run(tmp_path_factory.mktemp("quick-report"))
             else:
                 _CACHE["rep"] = _run(shared)
-                (shared / DONE).write_text("")
+                (shared.parent / DONE).write_text("")
     return _CACHE["rep"]
 
 
@@ -74,7 +74,7 @@ def quick_report_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The folder of the session's shared quick reproduction, waiting while another worker writes it (and making
     it here when no worker has)."""
     with _locked(_shared_root(tmp_path_factory)) as shared:
-        if (shared / DONE).exists():
+        if (shared.parent / DONE).exists():
             return shared
     return quick_reproduction(tmp_path_factory).out
 

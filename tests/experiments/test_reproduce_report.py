@@ -46,6 +46,7 @@ TABLES = {
     "table4_fair.csv",
     "table4_tuned.csv",
     "testbed_iae.csv",
+    "testbed_estimation.csv",
 }
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
