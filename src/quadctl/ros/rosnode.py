@@ -21,15 +21,7 @@ rospy = require_ros()
 
 
 def start(name: str) -> GraphSettings:
-    """``rospy.init_node(name)`` and the graph's settings (parameters under :data:`PARAM_NS`).
-
-    A node runs each period's tiny compiled step and waits for its result at once, so JAX's CPU dispatch is made
-    synchronous here (``jax_cpu_enable_async_dispatch``): the step then runs on the calling thread instead of
-    being handed to a worker thread and back, one scheduler wake-up less per call on a busy machine
-    (bench/README, ``bench_ros_realtime.py``)."""
-    import jax
-
-    jax.config.update("jax_cpu_enable_async_dispatch", False)
+    """``rospy.init_node(name)`` and the graph's settings (parameters under :data:`PARAM_NS`)."""
     rospy.init_node(name)
     return GraphSettings.from_params(rospy.get_param(PARAM_NS, {}))
 
