@@ -19,11 +19,13 @@ turns messages into the inputs below and the outputs back into messages. Nothing
   :data:`COMMAND_TIMEOUT` (re-armed by the next command).
 * :func:`fly`: the rig and the controller core in one process, no middleware (the reference for lock-step runs).
 
-Estimator: the estimator registry of :mod:`quadctl.estimation` is not on this branch yet, so the core runs with
-:class:`NoisyTruth` defined here (the ``Estimator`` interface of :mod:`quadctl.estimation.base`): the rig applies
-the scenario's sensor model to the true state, exactly as :meth:`quadctl.sensors.Sensors.measure_with` does, and
-reports the result as the IMU's attitude solution and rate; the adapter puts it in ``Measurements.truth`` and
-:class:`NoisyTruth` passes it on. Any estimator with the same interface replaces it (``ControllerCore(estimator=)``).
+Estimator: the rig models the scenario's white-noise sensor model only (``plant.sensors``, applied to the true
+state exactly as :meth:`quadctl.sensors.Sensors.measure_with` does, reported as the IMU's attitude solution and
+rate), not a ``[sensors]`` suite of IMUs, so the core runs with :class:`NoisyTruth` defined here (the
+``Estimator`` interface of :mod:`quadctl.estimation.base`): the adapter puts the reading in ``Measurements.truth``
+and :class:`NoisyTruth` passes it on. Any estimator with the same interface replaces it
+(``ControllerCore(estimator=)``); the estimators of :mod:`quadctl.estimation` need the suite's raw IMU readings,
+which the rig does not publish yet.
 """
 
 from __future__ import annotations
