@@ -88,6 +88,14 @@ def test_step_function_is_not_recompiled_for_new_data() -> None:
         true = nom.with_(m=m)
         sim.run(ctrl, sim.Plant.ideal(true), traj, model.State.hover(true), sim.Timing.make(0.05), chunk_seconds=0.01)
     assert sim._advance_jit._cache_size() - n_before <= 1
+    # and runs of other durations reuse it too (the run's length is data, not part of the program)
+    n_before = sim._advance_jit._cache_size()
+    for duration in (0.03, 0.07):
+        true = nom.with_(m=1.0)
+        sim.run(
+            ctrl, sim.Plant.ideal(true), traj, model.State.hover(true), sim.Timing.make(duration), chunk_seconds=0.01
+        )
+    assert sim._advance_jit._cache_size() == n_before
 
 
 @pytest.mark.slow

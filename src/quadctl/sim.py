@@ -385,9 +385,14 @@ def advance(
     timing: Timing,
     n: int,
     record: bool = True,
+    n_total: Array | int | None = None,
 ) -> tuple[Carry, dict[str, Any] | None]:
-    """Run ``n`` control periods with ``lax.scan`` (pure; jit/vmap/grad friendly)."""
-    n_total = jnp.asarray(timing.n_steps)
+    """Run ``n`` control periods with ``lax.scan`` (pure; jit/vmap/grad friendly).
+
+    ``n_total``: the run's length in control periods, after which the carry stops changing (default
+    ``timing.n_steps``). :func:`run` passes it as data, so one compiled chunk serves every duration.
+    """
+    n_total = jnp.asarray(timing.n_steps if n_total is None else n_total)
 
     def step(c: Carry, noise: Array | None) -> tuple[Carry, dict[str, Any] | None]:
         c2, rec = control_period(c, controller, plant, trajectory, timing, n_total, noise)
@@ -465,6 +470,14 @@ def rollout(
 
 
 _advance_jit = jax.jit(advance, static_argnames=("timing", "n", "record"))
+
+
+def chunk_timing(timing: Timing, n: int) -> Timing:
+    """The static timing of a chunk of ``n`` periods: the rates of ``timing``, and ``n`` in place of the run's
+    length (which :func:`run` passes to :func:`advance` as data), so runs of any duration share one program."""
+    return replace(timing, n_steps=n)
+
+
 _init_jit = jax.jit(init_carry)
 
 
@@ -484,11 +497,14 @@ def run(
     truncated to the periods actually simulated (up to and including the one where the run ended).
     """
     carry = _init_jit(controller, trajectory, x0, jax.random.PRNGKey(seed), plant)
-    chunk = max(1, min(timing.n_steps, round(chunk_seconds / timing.control_dt)))
+    # every chunk is chunk_seconds long, also the only one of a shorter run (its periods past the end change
+    # nothing and are dropped): one compiled chunk per structure and rate, whatever the duration
+    chunk = max(1, round(chunk_seconds / timing.control_dt))
+    static, n_total = chunk_timing(timing, chunk), np.asarray(timing.n_steps, dtype=carry.k.dtype)
     records = []
     done = 0
     while done < timing.n_steps:
-        carry, rec = _advance_jit(carry, controller, plant, trajectory, timing, chunk)
+        carry, rec = _advance_jit(carry, controller, plant, trajectory, static, chunk, n_total=n_total)
         records.append(jax.tree_util.tree_map(np.asarray, rec))
         done += chunk
         if progress is not None:
