@@ -350,10 +350,11 @@ class ControllerCore:
         self._init = jax.jit(functools.partial(_init_states, self.controller, self.estimator, self.point))
         level = np.array([1.0, 0.0, 0.0, 0.0])
         warm = Sample(0.0, level, np.zeros(3), np.array([0.0, 0.0, 9.81]), np.zeros(3), np.zeros(4))
-        shapes = jax.eval_shape(step, *self._states(warm, level), self._inputs(warm), level, self.point)
+        states = self._states(warm, level)
+        shapes = jax.eval_shape(step, *states, self._inputs(warm), level, self.point)
         self._command = Packing.of(shapes[0])
         self._step = jax.jit(functools.partial(_packed_step, self._command, step))
-        cmd, _, _ = self._compiled(self._inputs(warm), level, *self._states(warm, level))
+        cmd, _, _ = self._compiled(self._inputs(warm), level, *states)
         safe = safe_command(controller.nominal, cmd.internals)
         self._last = self._output(0.0, safe, held=True)
 
