@@ -1,5 +1,5 @@
-"""The mixer's priority modes: PX4's attitude-first (roll/pitch, then collective, yaw last) beside the default
-air-mode (roll/pitch, then yaw, the collective moved to make room); see quadctl.model.mix."""
+"""The mixer's priority modes: PX4's attitude-first (roll/pitch, then collective, yaw last; the default) beside
+air-mode (roll/pitch, then yaw, the collective moved to make room; the old default); see quadctl.model.mix."""
 
 from __future__ import annotations
 
@@ -86,10 +86,10 @@ def test_attitude_first_gradients_are_finite(paper_params: QuadrotorParams, u_r:
     assert float(g[0]) > 0.0
 
 
-def test_unknown_mode_is_refused_and_the_default_is_unchanged(paper_params: QuadrotorParams) -> None:
-    assert model.DEFAULT_MIXER == "airmode"
+def test_unknown_mode_is_refused_and_the_default_is_attitude_first(paper_params: QuadrotorParams) -> None:
+    assert model.DEFAULT_MIXER == "attitude-first"
     u = jnp.array([hover_u(paper_params), 300.0, 0.0, 22000.0])
-    for a, b in zip(model.mix(u, paper_params), model.mix(u, paper_params, "airmode"), strict=True):
+    for a, b in zip(model.mix(u, paper_params), model.mix(u, paper_params, "attitude-first"), strict=True):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     with pytest.raises(ConfigError, match=r"controller\.mixer"):
         model.mix(u, paper_params, "yaw-first")

@@ -19,7 +19,9 @@ REL_TOL = 1e-12
 #: Number of random mixer inputs.
 N_MIX = 2000
 
-_mix = jax.jit(jax.vmap(model.mix, in_axes=(0, None)))
+#: The air-mode mixer (quadctl's default until errata E29): these tests are its own; tests/test_mixer.py has the
+#: attitude-first default's.
+_mix = jax.jit(jax.vmap(lambda u, p: model.mix(u, p, "airmode"), in_axes=(0, None)))
 _u_to_omega2 = jax.jit(jax.vmap(model.u_to_omega2, in_axes=(0, None)))
 
 
@@ -322,10 +324,11 @@ def test_with_replaces_fields(paper_params: QuadrotorParams) -> None:
 
 
 @pytest.mark.slow
-def test_mixer_reverse_mode_gradient_is_finite_at_zero_torque(paper_params: QuadrotorParams) -> None:
+@pytest.mark.parametrize("mode", model.MIXER_MODES)
+def test_mixer_reverse_mode_gradient_is_finite_at_zero_torque(paper_params: QuadrotorParams, mode: str) -> None:
     """At rest the roll/pitch demand is exactly zero; the unused branch of the scaling must not poison grad."""
     u = jnp.array([4 * float(model.hover_speed(paper_params)) ** 2, 0.0, 0.0, 0.0])  # hover collective
-    g = jax.grad(lambda uu: jnp.sum(model.mix(uu, paper_params)[0]))(u)
+    g = jax.grad(lambda uu: jnp.sum(model.mix(uu, paper_params, mode)[0]))(u)
     assert np.all(np.isfinite(np.asarray(g)))
     assert float(g[0]) > 0.0  # more collective, faster rotors
 

@@ -29,10 +29,10 @@ SHIPPED = {
     "paper-table4-dist",
     "paper-table4-120",
     "paper-table4-120-dist",
-    "paper-testbed",
+    "paper-testbed-noisy-truth",
 }
 #: Shipped with an estimator in the loop (they compile like the others; tests/test_sensing_loop.py flies them).
-ESTIMATED = {"paper-mission-estimated", "paper-table4-estimated", "paper-testbed-estimated"}
+ESTIMATED = {"paper-mission-estimated", "paper-table4-estimated", "paper-testbed", "paper-testbed-uncalibrated"}
 PHYSICAL = "[plant.nominal]\ninertia = [0.01, 0.01, 0.02]\n"  # satisfies the triangle inequality
 
 
@@ -118,13 +118,22 @@ def test_table4_scenarios() -> None:
         np.testing.assert_allclose(e, [-A, 0.0, A])
 
 
-def test_testbed_scenario() -> None:
-    sc = load_scenario("paper-testbed")
-    assert sc.timing.n_sub == 10 and sc.timing.control_dt == pytest.approx(0.01)
-    assert float(sc.nominal.l) == 0.3
-    assert float(sc.plant.sensors.sigma_R) == pytest.approx(math.radians(0.3) / math.sqrt(2))
-    np.testing.assert_allclose(sc.plant.dist.impacts.T, 0.05)
-    assert "gimbal" in sc.description
+def test_testbed_scenarios() -> None:
+    """paper-testbed: two IMUs → MEKF; -noisy-truth the same rig with the white-noise state model instead;
+    -uncalibrated the same IMUs with ten times the hard iron."""
+    sc, white, raw = (load_scenario(f"paper-testbed{s}") for s in ("", "-noisy-truth", "-uncalibrated"))
+    for s in (sc, white, raw):
+        assert s.timing.n_sub == 10 and s.timing.control_dt == pytest.approx(0.01)
+        assert float(s.nominal.l) == 0.3
+        np.testing.assert_allclose(s.plant.dist.impacts.T, 0.05)
+        assert "gimbal" in s.description
+    assert sc.plant.suite is not None and sc.plant.suite.imus.n == 2 and sc.plant.estimator.name == "mekf"
+    assert white.plant.suite is None and white.plant.estimator.name == "noisy-truth"
+    assert float(white.plant.sensors.sigma_R) == pytest.approx(math.radians(0.3) / math.sqrt(2))
+    assert raw.plant.suite is not None
+    hard, hard_raw = (np.asarray(s.plant.suite.imus.mag.bias) for s in (sc, raw))
+    np.testing.assert_allclose(10.0 * hard, hard_raw, rtol=1e-12)
+    assert np.abs(hard).max() < 0.5  # µT: calibrated
 
 
 def test_defaults_are_the_paper_values() -> None:

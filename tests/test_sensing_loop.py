@@ -34,7 +34,7 @@ pytestmark = pytest.mark.filterwarnings("ignore:.*triangle inequality:UserWarnin
 #: Batched and one-vehicle results must agree to this absolute tolerance.
 BATCH_TOL = 1e-10
 #: Scenarios shipped with an estimator in the loop (their estimators come from the estimation branch).
-ESTIMATED = ("paper-mission-estimated", "paper-table4-estimated", "paper-testbed-estimated")
+ESTIMATED = ("paper-mission-estimated", "paper-table4-estimated", "paper-testbed", "paper-testbed-uncalibrated")
 
 
 @pytree_dataclass

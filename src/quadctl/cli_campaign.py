@@ -36,7 +36,7 @@ EXIT_OK = 0
 EXIT_MISMATCH = 1
 
 #: Controllers of the ROA sweep when none is named.
-ROA_CONTROLLERS = ("adsc", "lee", "pid", "pid-euler")
+ROA_CONTROLLERS = ("adsc", "lee", "pid", "pid-euler", "indi", "l1-lee")
 
 
 def _scheduler(value: str) -> str | None:

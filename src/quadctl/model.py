@@ -226,12 +226,13 @@ def hover_speed(p: QuadrotorParams) -> Array:
     return jnp.sqrt(p.m * p.g / (4.0 * p.K_b))
 
 
-#: Mixer priorities by name (:func:`mix`). ``"airmode"``: roll/pitch first, then yaw, and the collective is moved
-#: (raised or lowered) to make room for both. ``"attitude-first"``: PX4's priority, roll/pitch first, then the
-#: collective, yaw last (yaw is reduced rather than the collective moved for it).
-MIXER_MODES = ("airmode", "attitude-first")
+#: Mixer priorities by name (:func:`mix`). ``"attitude-first"``: PX4's priority, roll/pitch first, then the
+#: collective, yaw last (yaw is reduced rather than the collective moved for it). ``"airmode"``: roll/pitch first,
+#: then yaw, and the collective is moved (raised or lowered) to make room for both (quadctl's default until
+#: 2026-12-18, docs/paper-errata.md E29).
+MIXER_MODES = ("attitude-first", "airmode")
 #: The mixer every controller uses unless told otherwise (a controller's ``mixer`` option overrides it).
-DEFAULT_MIXER = "airmode"
+DEFAULT_MIXER = "attitude-first"
 
 
 def check_mixer(mode: str, field: str = "controller.mixer") -> str:

@@ -533,6 +533,13 @@ class GimbalRig:
         require(
             not sc.plant.faults.sensors_on, "scenario.faults.sensors", "set", "sensor faults are not supported here"
         )
+        require(
+            sc.plant.suite is None,
+            "scenario.sensors.imu",
+            "set",
+            "the simulated rig publishes the white-noise IMU attitude solution, not a sensor suite's raw readings "
+            "(fly paper-testbed-noisy-truth, or the suite in process: quadctl simulate)",
+        )
         require(math.isfinite(timeout) and timeout > 0, "testbed.command_timeout", timeout, "must be > 0 s")
         self.sc = sc
         self.esc = esc

@@ -10,9 +10,10 @@ controller-spec §5.3 proposes the ones used here (each is a field of :class:`Gi
 * ±35° roll/pitch stops, a stiff spring-damper beyond the limit: −k(φ − φ_lim) − c φ̇ with k = 20 N m/rad and
   c = 0.5 N m s/rad (φ̇ approximated by the body rate about the same axis); yaw unlimited.
 
-Sensing (the scenario's ``[sensors]``): two IMUs averaged give σ_R = 0.3°/√2, gyro noise 0.02 rad/s, gyro bias
-(5, −4, 3) mrad/s; the encoders (ground truth, used only to score) are :mod:`quadctl.sensors.encoders`
-(``paper-testbed-estimated`` has the real sensing).
+Sensing (the scenario's ``[sensors]``): ``paper-testbed`` has the paper's two MPU-9250 IMUs (with magnetometers,
+calibrated) fused by an MEKF; ``paper-testbed-noisy-truth`` replaces them by the white-noise state model (two IMUs
+averaged: σ_R = 0.3°/√2, gyro noise 0.02 rad/s, gyro bias (5, −4, 3) mrad/s). The encoders (ground truth, used only
+to score) are :mod:`quadctl.sensors.encoders`.
 """
 
 from __future__ import annotations

@@ -15,7 +15,7 @@ from quadctl.errors import ConfigError
 from quadctl.sensors.presets import PARTS
 
 #: The testbed with its two IMUs (magnetometers optional: the part decides) and the MEKF.
-TESTBED = "paper-testbed-estimated"
+TESTBED = "paper-testbed"
 
 
 def sensing_data(**sensing: Any) -> dict[str, Any]:
@@ -75,8 +75,10 @@ def test_bad_choices_are_named(build_campaign, sensing: dict[str, Any], field: s
 
 
 def test_a_part_needs_the_scenarios_imus(build_campaign) -> None:
-    data = sensing_data(imu_part="bmi088") | {"scenario": "paper-testbed"}
-    with pytest.raises(CampaignError, match=r"sensing\.imu_part = \['bmi088'\]: scenario paper-testbed has no"):
+    data = sensing_data(imu_part="bmi088") | {"scenario": "paper-testbed-noisy-truth"}
+    with pytest.raises(
+        CampaignError, match=r"sensing\.imu_part = \['bmi088'\]: scenario paper-testbed-noisy-truth has no"
+    ):
         build_campaign(data)
 
 

@@ -18,7 +18,7 @@ def test_shipped_example_loads() -> None:
         warnings.filterwarnings("ignore", category=NonPhysicalInertiaWarning)
         c = load_campaign(str(path))
     assert c.name == "paper-mission-robustness"
-    assert c.labels == ["adsc", "lee", "pid"]
+    assert c.labels == ["adsc", "lee", "pid", "indi", "l1-lee"]
     assert c.scenario.name == "paper-mission" and c.noisy
     cols = c.spec.columns()
     assert cols[: len(cols) - 4] == [k for k in PARAMETERS if k in cols]  # canonical order
@@ -73,6 +73,7 @@ def _set(data: dict[str, Any], path: str, value: Any) -> None:
         ("controllers", ["nope"], "controllers[0]", "unknown controller"),
         ("controllers", ["lee", "lee"], "controllers", "unique"),
         ("controllers", [{"name": "lee", "colour": "red"}], "controllers[0].colour", "unknown key 'colour'"),
+        ("controllers", [{"name": "lee", "mixer": "yaw-first"}], "controllers[0].mixer", "'attitude-first'"),
         ("scenario", None, "scenario", "is required"),
         ("scenario", "no-such-scenario", "scenario", "unknown scenario"),
         ("initial_attitude", {"kind": "angle"}, "initial_attitude", "needs angle_deg"),
@@ -124,3 +125,13 @@ def test_fingerprint_tracks_what_changes_the_rows(tiny_data, build_campaign, tin
     assert build_campaign(dict(tiny_data)).fingerprint == tiny.fingerprint
     tiny_data["seed"] = 8
     assert build_campaign(tiny_data).fingerprint != tiny.fingerprint
+
+
+def test_a_controller_entry_picks_the_mixer(tiny_data, build_campaign) -> None:
+    """``mixer`` reaches the controller the campaign flies; without it the controller keeps the default."""
+    from quadctl import model
+
+    tiny_data["controllers"] = [{"name": "lee"}, {"name": "lee", "label": "lee-air", "mixer": "airmode"}]
+    camp = build_campaign(tiny_data)
+    assert model.DEFAULT_MIXER != "airmode"
+    assert camp.controller("lee").mixer == model.DEFAULT_MIXER and camp.controller("lee-air").mixer == "airmode"

@@ -29,7 +29,7 @@ DT = 0.01
 
 
 def scenario_data(kind: str, **estimator: Any) -> dict[str, Any]:
-    text = (resources.files("quadctl.scenarios") / "paper-testbed-estimated.toml").read_text(encoding="utf-8")
+    text = (resources.files("quadctl.scenarios") / "paper-testbed.toml").read_text(encoding="utf-8")
     data = tomllib.loads(text)
     data["sensors"]["magnetic_field"] = dict(FIELD)
     data["estimator"] = {"kind": kind, **estimator}

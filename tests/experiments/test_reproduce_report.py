@@ -37,6 +37,7 @@ FIGURES = {
     "fig10_testbed_euler.png",
     "fig11_testbed_errors.png",
     "fig12_testbed_inputs.png",
+    "testbed_estimators.png",
 }
 TABLES = {
     "mission_errors.csv",
@@ -47,6 +48,8 @@ TABLES = {
     "table4_tuned.csv",
     "testbed_iae.csv",
     "testbed_estimation.csv",
+    "estimated_loop.csv",
+    "testbed_estimators.csv",
 }
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

@@ -329,7 +329,7 @@ def test_experiment_runs_write_one_log_each(flown, tmp_path: Path) -> None:
     ("name", "says"),
     [
         ("paper-mission", "no sensor model"),
-        ("paper-testbed", "white-noise state model"),
+        ("paper-testbed-noisy-truth", "white-noise state model"),
         ("paper-mission-estimated", "the readings the estimator was given: /imu_<i>/data and /imu_<i>/mag, i = 0..1"),
     ],
 )

@@ -16,6 +16,7 @@ from quadctl.cli import main
         (["--duration", "-1"], "--duration"),
         (["--controller", "nope"], "--controller"),
         (["--scenario", "paper-mission"], "scenario"),
+        (["--scenario", "paper-testbed"], "scenario = 'paper-testbed': has a sensor suite"),  # the rig has none
     ],
 )
 def test_bad_options_exit_2(args, field, capsys):

@@ -94,8 +94,8 @@ def test_bag_reads_back_into_a_result(lockstep, tmp_path):
     from quadctl.results import load
 
     res = lockstep.result
-    assert load(lockstep.workdir / "paper-testbed-adsc-ros.npz") == res  # what the CLI saved
-    assert res.scenario == "paper-testbed" and res.controller == "adsc" and res.status.name == "COMPLETED"
+    assert load(lockstep.workdir / "paper-testbed-noisy-truth-adsc-ros.npz") == res  # what the CLI saved
+    assert res.scenario == "paper-testbed-noisy-truth" and res.controller == "adsc" and res.status.name == "COMPLETED"
     assert np.all(np.isfinite(res.R_c)) and "held" in res.internals
     assert {"input_valid", "fallback"} <= set(res.internals)
     assert load(res.save(tmp_path / "r.npz")) == res

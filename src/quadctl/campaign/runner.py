@@ -47,7 +47,6 @@ from quadctl import batch
 from quadctl.campaign.sampling import build_chunk, noise_seed, sample_parameters, sensing_key
 from quadctl.campaign.spec import Campaign, campaign_from_plan
 from quadctl.campaign.table import ResultsTable, require_module
-from quadctl.controllers.registry import make_controller
 from quadctl.errors import ConfigError
 from quadctl.io import write_atomic
 from quadctl.sim import ExitStatus
@@ -124,8 +123,7 @@ def run_chunk(campaign: Campaign, label: str, indices: Any, devices: list[Any] |
     if not 1 <= n <= size:
         raise ValueError(f"a chunk holds 1 to {size} samples, got {n}")
     padded = np.concatenate([indices, np.full(size - n, indices[-1])]) if n < size else indices
-    entry = campaign.entry(label)
-    ctrl = make_controller(entry.name, sc.nominal, campaign.overrides.get(label) or None)
+    ctrl = campaign.controller(label)
     phases = campaign.phases()
     devices = task_devices(spec.devices_per_task) if devices is None else devices
     keys = [sensing_key(spec, int(i)) for i in padded]

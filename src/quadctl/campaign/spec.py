@@ -76,6 +76,7 @@ from pydantic import (
 from quadctl._pydantic import NAME_PATTERN, more_problems, problem
 from quadctl.controllers.gains_file import read_gains
 from quadctl.errors import ConfigError, read_user_text
+from quadctl.model import MIXER_MODES
 
 __all__ = [
     "PARAMETERS",
@@ -372,12 +373,19 @@ class SuccessSection(_Section):
 
 class ControllerEntry(_Section):
     """One controller of the campaign: a registered ``name``, an optional gains TOML file (``gains``, relative to
-    the campaign file, for controller ``name``; read by :func:`quadctl.controllers.gains_file.read_gains`) and the
-    ``label`` of its rows (default: ``name``)."""
+    the campaign file, for controller ``name``; read by :func:`quadctl.controllers.gains_file.read_gains`), the
+    ``mixer`` priority (a mode of :data:`quadctl.model.MIXER_MODES`; default the controller's) and the ``label``
+    of its rows (default: ``name``)."""
 
     name: str
     label: _Name | None = None
     gains: str | None = None
+    mixer: Literal[MIXER_MODES] | None = None  # type: ignore[valid-type]  # Literal of the tuple's modes
+
+    @property
+    def options(self) -> dict[str, Any]:
+        """The controller options of this entry (``make_controller(name, nominal, overrides, **options)``)."""
+        return {} if self.mixer is None else {"mixer": self.mixer}
 
     @property
     def key(self) -> str:
@@ -517,6 +525,13 @@ class Campaign:
                 return c
         raise ConfigError("controller", label, f"not in campaign {self.name}; controllers: {', '.join(self.labels)}")
 
+    def controller(self, label: str) -> Any:
+        """The controller of entry ``label`` as the campaign flies it: registry name, gains file, options."""
+        from quadctl.controllers.registry import make_controller
+
+        entry = self.entry(label)
+        return make_controller(entry.name, self.scenario.nominal, self.overrides.get(label) or None, **entry.options)
+
     def phases(self) -> list[tuple[str, float, float]]:
         """The scenario's phases plus ``run`` = the whole run, as (name, t0 [s], t1 [s])."""
         return [*self.scenario.phases, ("run", 0.0, float(self.scenario.duration))]
@@ -639,7 +654,7 @@ def _build(spec: CampaignSpec, scenario: Any, overrides: dict[str, dict[str, Any
                 )
     for i, c in enumerate(spec.controllers):
         try:
-            make_controller(c.name, scenario.nominal, overrides.get(c.key) or None)
+            make_controller(c.name, scenario.nominal, overrides.get(c.key) or None, **c.options)
         except ConfigError as exc:
             raise CampaignError(name, f"controllers[{i}]", c.name, str(exc)) from None
     import jax

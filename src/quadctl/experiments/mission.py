@@ -62,6 +62,9 @@ MISSION_ENTRIES: tuple[Entry, ...] = (
     Entry("pid-euler-paper", "pid-euler-paper", "paper-style"),
     Entry("lee-published", "lee-published", "paper-style"),
     Entry("adsc-noadapt", "adsc-noadapt", "ablation"),
+    Entry("indi", "indi", "fair"),
+    Entry("l1-lee", "l1-lee", "fair"),
+    Entry("l1-lee-paper", "l1-lee-paper", "paper-style"),
 )
 #: The entry whose adaptive estimates the mission keeps (:class:`AdaptiveTrace`).
 ADAPTIVE_KEY = "adsc"

@@ -21,6 +21,7 @@ from matplotlib.figure import Figure
 
 from quadctl.angles import wrap_deg
 from quadctl.experiments.common import Trace
+from quadctl.experiments.estimated import EstimatedExperiment
 from quadctl.experiments.mission import MissionExperiment
 from quadctl.experiments.table4 import FAIR_KEYS, PAPER_STYLE_KEYS, Table4Experiment
 from quadctl.experiments.testbed_exp import STOP_LIMIT_DEG, TestbedExperiment
@@ -39,6 +40,7 @@ __all__ = [
     "table4_iae",
     "table4_response",
     "testbed_errors",
+    "testbed_estimators",
     "testbed_euler",
     "testbed_inputs",
 ]
@@ -55,6 +57,9 @@ LABELS: dict[str, str] = {
     "pid-euler-paper": "PID Euler, paper-style",
     "lee-published": "Lee, published gains",
     "adsc-noadapt": "ADSC, adaptation off",
+    "indi": "INDI, matched",
+    "l1-lee": "L1-Lee, matched",
+    "l1-lee-paper": "L1-Lee, authors' L1 parameters",
 }
 
 #: Colour, line style and width of each controller key.
@@ -66,7 +71,12 @@ STYLE: dict[str, dict[str, object]] = {
     "pid-euler-paper": {"color": "#ff7f0e", "ls": "--", "lw": 1.2},
     "lee-published": {"color": "#9467bd", "ls": "--", "lw": 1.2},
     "adsc-noadapt": {"color": "#7f7f7f", "ls": ":", "lw": 1.4},
+    "indi": {"color": "#e377c2", "ls": "-", "lw": 1.2},
+    "l1-lee": {"color": "#17becf", "ls": "-", "lw": 1.2},
+    "l1-lee-paper": {"color": "#17becf", "ls": "--", "lw": 1.2},
 }
+#: Colours of the attitude estimators (none of them a controller's colour).
+ESTIMATOR_COLORS = {"complementary": "#1b9e77", "madgwick": "#d95f02", "mekf": "#7570b3"}
 
 #: Colours of rotors 1–4 (greys and dark tones, none of them a controller's colour in STYLE).
 ROTOR_COLORS = ("#000000", "#6b6b6b", "#17becf", "#bcbd22")
@@ -522,4 +532,34 @@ def testbed_inputs(exp: TestbedExperiment) -> bytes:
         fontsize=10.5,
     )
     _legend_below(fig, axes[0], ncol=3)
+    return _png(fig)
+
+
+def testbed_estimators(exp: EstimatedExperiment) -> bytes:
+    """The estimate's error against the encoders per axis over time, one line per estimator (empty: none ran)."""
+    if not exp.testbed:
+        return b""
+    fig, axes = plt.subplots(3, 1, figsize=(11, 7), sharex=True)
+    for i, ax in enumerate(axes):
+        for r in exp.testbed:
+            rms = r.errors.rms[i]
+            ax.plot(
+                r.t, r.error[:, i], lw=0.8, color=ESTIMATOR_COLORS.get(r.estimator, "black"), label=f"{r.estimator}"
+            )
+            ax.text(
+                0.995,
+                0.95 - 0.12 * exp.testbed.index(r),
+                f"{r.estimator}: RMS {rms:.2f}°",
+                transform=ax.transAxes,
+                ha="right",
+                va="top",
+                fontsize=7,
+                color=ESTIMATOR_COLORS.get(r.estimator, "black"),
+            )
+        ax.axhline(0.0, color="0.5", lw=0.6)
+        ax.set_ylabel(f"{_EULER[i]} error [deg]")
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("t [s]")
+    fig.suptitle("3-DOF testbed, ADSC: attitude estimate − encoders, per estimator in the loop", fontsize=11)
+    _legend_below(fig, axes[0], ncol=len(exp.testbed))
     return _png(fig)

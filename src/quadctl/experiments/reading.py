@@ -15,7 +15,7 @@ from quadctl.experiments.mission import MissionExperiment
 from quadctl.experiments.table4 import PAPER_STYLE_KEYS, Table4Experiment
 from quadctl.experiments.testbed_exp import STOP_LIMIT_DEG, TestbedExperiment
 
-__all__ = ["CHATTER_FRACTION", "TIE_RATIO", "honest_reading", "summary_bullets", "tuned_caveats"]
+__all__ = ["CHATTER_FRACTION", "TIE_RATIO", "honest_reading", "ranking", "summary_bullets", "tuned_caveats"]
 
 #: How the reading names each controller in a sentence.
 _PROSE = {
@@ -26,6 +26,9 @@ _PROSE = {
     "pid-euler-paper": "the paper-style Euler PID",
     "lee-published": "Lee with the published gains",
     "adsc-noadapt": "ADSC with its adaptation frozen",
+    "indi": "the matched INDI",
+    "l1-lee": "the matched L1-Lee",
+    "l1-lee-paper": "L1-Lee with the authors' L1 parameters",
 }
 
 
@@ -36,6 +39,22 @@ def _prose(key: str) -> str:
 def _span(vals: Sequence[float], fmt: str = "{:.2f}") -> str:
     lo, hi = min(vals), max(vals)
     return fmt.format(lo) if fmt.format(lo) == fmt.format(hi) else f"{fmt.format(lo)}–{fmt.format(hi)}"
+
+
+_ORDINALS = ("first", "second", "third", "fourth", "fifth", "sixth", "seventh", "eighth", "ninth", "tenth")
+
+
+def ranking(values: dict[str, float], measure: str, fmt: str) -> str:
+    """One sentence ranking every controller of ``values`` (lower is better) by ``measure``, each value written
+    with ``fmt``, and saying where ADSC stands; empty when there are fewer than two."""
+    if len(values) < 2:
+        return ""
+    order = sorted(values, key=values.get)
+    text = f"Ranked by {measure}: " + ", ".join(f"{_name(k)} {fmt.format(values[k])}" for k in order)
+    if "adsc" in values:
+        place = order.index("adsc")
+        text += f"; ADSC is {_ORDINALS[place] if place < len(_ORDINALS) else place + 1} of {len(order)}"
+    return text + "."
 
 
 def _mission_sentences(m: MissionExperiment) -> list[str]:
@@ -70,7 +89,8 @@ def _mission_sentences(m: MissionExperiment) -> list[str]:
                 f"Freezing its adaptation does not hurt ({na:.3f} m), so the adaptive terms are not what "
                 "makes ADSC track well here."
             )
-    return s
+    s.append(ranking(tot, "the mission's whole-flight RMS position error", "{:.3f} m"))
+    return [x for x in s if x]
 
 
 #: A baseline whose IAE_geo is at most this multiple of ADSC's is reported as a tie (or better).
@@ -178,13 +198,15 @@ def _table4_sentences(t: Table4Experiment) -> list[str]:
                 )
             )
         s.append(text + ".")
+    total = {e.key: sum(r[(c.scenario, e.key)].iae_geo for c in cases) for e in t.entries}
+    s.append(ranking(total, "Table 4's IAE_geo summed over the four cases", "{:.0f} deg·s"))
     if "adsc" in keys:
         scale = [c.paper[2] / r[(c.scenario, "adsc")].iae_geo for c in cases]
         s.append(
             f"The paper's absolute values cannot be matched: its units are not stated, and its ADSC values are "
             f"{_span(scale)}× ours in deg·s, a factor that is not constant across the cases."
         )
-    return s
+    return [x for x in s if x]
 
 
 #: Fraction of control periods at a rotor limit above which the reading calls a controller chattering.
@@ -205,11 +227,21 @@ def _discrete_rate_gain(tb: TestbedExperiment, key: str) -> float | None:
 
 def _testbed_sentences(tb: TestbedExperiment) -> list[str]:
     m = tb.metrics
-    worst = max(max(v.max_roll, v.max_pitch) for v in m.values())
-    where = "inside" if worst <= STOP_LIMIT_DEG else "not always inside"
+    reach = {k: max(v.max_roll, v.max_pitch) for k, v in m.items()}
+    hit = [k for k in m if reach[k] > STOP_LIMIT_DEG]
     s = [
-        f"On the 3-DOF testbed every controller stays {where} the ±35° stops (largest encoder |roll| or |pitch| "
-        f"{worst:.1f}°)."
+        f"On the 3-DOF testbed every controller stays inside the ±35° stops (largest encoder |roll| or |pitch| "
+        f"{max(reach.values()):.1f}°)."
+        if not hit
+        else "On the 3-DOF testbed "
+        + ", ".join(f"{_prose(k)} ({reach[k]:.1f}°)" for k in hit)
+        + f" {'reaches' if len(hit) == 1 else 'reach'} the ±35° stops"
+        + (
+            f"; the others stay inside (largest encoder |roll| or |pitch| "
+            f"{max(v for k, v in reach.items() if k not in hit):.1f}°)."
+            if len(hit) < len(reach)
+            else "."
+        )
     ]
     fair = {k: m[k] for k in ("pid", "lee") if k in m}
     if "adsc" in m and fair:
@@ -248,7 +280,8 @@ def _testbed_sentences(tb: TestbedExperiment) -> list[str]:
                 "rate and only the rotor limits bound it; its testbed numbers say nothing about the control law"
             )
         s.append(text + ".")
-    return s
+    s.append(ranking({k: v.iae_geo for k, v in m.items()}, "the testbed's geodesic IAE to the command", "{:.0f} deg·s"))
+    return [x for x in s if x]
 
 
 def honest_reading(

@@ -29,10 +29,12 @@ from quadctl.experiments.common import (
     EXPERIMENTS,
     RunBar,
 )
+from quadctl.experiments.estimated import ESTIMATED_KEYS, TESTBED_ESTIMATORS, run_estimated
 from quadctl.experiments.mission import MISSION_ENTRIES, run_mission
 from quadctl.experiments.reading import honest_reading, summary_bullets, tuned_caveats
 from quadctl.experiments.report_html import html_page, num
 from quadctl.experiments.reproduction import (
+    ESTIMATED_FIGURES,
     IAE_DEFINITION,
     MISSION_FIGURES,
     TABLE4_FIGURES,
@@ -73,8 +75,6 @@ __all__ = [
 
 #: Default output directory of ``quadctl reproduce``.
 DEFAULT_OUT = Path("quadctl-report")
-#: Number of runs of the testbed experiment (ADSC, two matched and two paper-style baselines).
-_TESTBED_RUNS = 5
 
 # ------------------------------------------------------------------------------------------------------------
 # Running
@@ -117,10 +117,12 @@ def programs(experiments: Sequence[str] = EXPERIMENTS) -> int:
             keys.add((treedef, tuple((np.shape(x), np.asarray(x).dtype) for x in leaves)))
         return len(keys)
 
-    n = {
-        "mission": structures([*flown.get("mission", ()), *TUNED_CONTROLLERS]) + structures(TUNED_CONTROLLERS),
-        "table4": structures([*flown.get("table4", ()), *TUNED_CONTROLLERS]),
-        "testbed": structures(flown.get("testbed", ())),
+    n = {  # the estimated twins of the mission and Table 4 are plant structures of their own (.estimated)
+        "mission": structures([*flown.get("mission", ()), *TUNED_CONTROLLERS])
+        + structures(TUNED_CONTROLLERS)
+        + structures(ESTIMATED_KEYS),
+        "table4": structures([*flown.get("table4", ()), *TUNED_CONTROLLERS]) + structures(ESTIMATED_KEYS),
+        "testbed": structures(flown.get("testbed", ())) + len(TESTBED_ESTIMATORS) - 1,
     }
     return sum(n[k] for k in experiments)
 
@@ -158,10 +160,10 @@ def reproduce(
     out = Path(out)
     todo = [only] if only else list(EXPERIMENTS)
     files_in = read_gains_files(gains, todo)
-    n_runs = {
-        "mission": len(MISSION_ENTRIES) + mission_runs([e.key for e in MISSION_ENTRIES]),
-        "table4": (len(TABLE4_ENTRIES) + len(TUNED_CONTROLLERS)) * len(TABLE4_CASES),
-        "testbed": _TESTBED_RUNS,
+    n_runs = {  # each with its share of the estimated twins (.estimated)
+        "mission": len(MISSION_ENTRIES) + mission_runs([e.key for e in MISSION_ENTRIES]) + len(ESTIMATED_KEYS),
+        "table4": (len(TABLE4_ENTRIES) + len(TUNED_CONTROLLERS)) * len(TABLE4_CASES) + len(ESTIMATED_KEYS),
+        "testbed": len(flown_controllers(["testbed"])["testbed"]) + len(TESTBED_ESTIMATORS),
     }
     with warnings.catch_warnings():
         # the paper's I_zz = 0.1 violates the triangle inequality; every shipped scenario keeps it (spec §1.6)
@@ -175,6 +177,7 @@ def reproduce(
             table = t4.run_table4(seed, quick, bar, gains=files_in) if "table4" in todo else None
             tuned = run_tuned_table4(table, seed, quick, bar) if table is not None else None
             testbed = run_testbed(seed, quick, bar, gains=files_in) if "testbed" in todo else None
+            estimated = run_estimated(mission, table, testbed, seed, quick, bar)
         finally:
             bar.close()
     rep = Reproduction(
@@ -188,9 +191,10 @@ def reproduce(
         gains=files_in,
         tuned=tuned,
         tuned_mission=tuned_mission,
+        estimated=estimated,
     )
-    reading = honest_reading(mission, table, testbed)
-    summary = tuple(summary_bullets(mission, table, testbed, tuned, tuned_mission))
+    reading = " ".join([honest_reading(mission, table, testbed), *estimated.reading()]).strip()
+    summary = tuple(summary_bullets(mission, table, testbed, tuned, tuned_mission)) + tuple(estimated.reading())
     files: list[Path] = []
     figures = _figures(rep)
     for name, _caption, png in figures:
@@ -213,6 +217,7 @@ def reproduce(
         tuned=tuned,
         tuned_mission=tuned_mission,
         summary=summary,
+        estimated=estimated,
     )
     files.append(write_atomic(out / "report.html", html_page(rep, figures)))
     return rep
@@ -226,7 +231,12 @@ def reproduce(
 def _figures(rep: Reproduction) -> list[tuple[str, str, bytes]]:
     """(file name, caption, PNG bytes) of every figure of the experiments that ran."""
     figs: list[tuple[str, str, bytes]] = []
-    for exp, specs in ((rep.mission, MISSION_FIGURES), (rep.table4, TABLE4_FIGURES), (rep.testbed, TESTBED_FIGURES)):
+    for exp, specs in (
+        (rep.mission, MISSION_FIGURES),
+        (rep.table4, TABLE4_FIGURES),
+        (rep.testbed, TESTBED_FIGURES),
+        (rep.estimated, ESTIMATED_FIGURES),
+    ):
         if exp is not None:
             figs += [(name, caption, fn(exp)) for name, caption, fn in specs]
     return [f for f in figs if f[2]]  # a figure with nothing to draw (e.g. no ADSC run) is left out
@@ -266,6 +276,11 @@ def _tables(rep: Reproduction) -> dict[str, str]:
     if rep.testbed is not None:
         out["testbed_iae.csv"] = to_csv(rep.testbed.rows())
         out["testbed_estimation.csv"] = to_csv(rep.testbed.estimation_rows())
+    if rep.estimated is not None:
+        if rep.estimated.rows:
+            out["estimated_loop.csv"] = to_csv(rep.estimated.table_rows())
+        if rep.estimated.testbed:
+            out["testbed_estimators.csv"] = to_csv(rep.estimated.estimator_rows())
     return out
 
 
@@ -408,6 +423,30 @@ def summary_text(rep: Reproduction) -> str:
         parts.append(
             f"Testbed estimation comparison ({rep.testbed.estimator} estimate vs encoders): RMS and max error [deg]\n"
             + _text_table(["controller", "RMS roll", "pitch", "yaw", "max roll", "pitch", "yaw"], est)
+        )
+    if rep.estimated is not None and rep.estimated.rows:
+        rows = [
+            [
+                r["experiment"],
+                r["controller"],
+                f"{r['truth_fed']:.4g}",
+                f"{r['estimated']:.4g}",
+                f"{r['loss_percent']:+.1f} %",
+            ]
+            for r in rep.estimated.table_rows()
+        ]
+        parts.append(
+            "Estimator in the loop (mission: RMS ‖e_p‖ [m]; Table 4 ±π/3: IAE_geo [deg s])\n"
+            + _text_table(["experiment", "controller", "truth-fed", "estimated", "change"], rows)
+        )
+    if rep.estimated is not None and rep.estimated.testbed:
+        est = [
+            [r["estimator"], *(f"{r[f'{m}_{ax}_deg']:.2f}" for m in ("RMS", "max_abs") for ax in AXES)]
+            for r in rep.estimated.estimator_rows()
+        ]
+        parts.append(
+            "Testbed estimators (ADSC; estimate vs encoders): RMS and max error [deg]\n"
+            + _text_table(["estimator", "RMS roll", "pitch", "yaw", "max roll", "pitch", "yaw"], est)
         )
     if rep.reading:
         parts.append(_wrap("Reading: " + rep.reading))

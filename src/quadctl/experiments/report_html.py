@@ -14,9 +14,11 @@ from typing import Any
 
 from quadctl.controllers.gains_file import GainsFile
 from quadctl.experiments.common import EXPERIMENTS, MATCHED_RULE, software_versions
+from quadctl.experiments.estimated import EstimatedExperiment
 from quadctl.experiments.mission import MissionExperiment
 from quadctl.experiments.reading import tuned_caveats
 from quadctl.experiments.reproduction import (
+    ESTIMATED_FIGURES,
     IAE_DEFINITION,
     MISSION_FIGURES,
     TABLE4_FIGURES,
@@ -388,7 +390,8 @@ def _testbed_html(tb: TestbedExperiment) -> str:
         "<h2>3. 3-DOF testbed (Figs 10–12)</h2>"
         f"<p>Scenario <code>{_e(tb.scenario.name)}</code>, {tb.scenario.duration:g} s: "
         f"{_e(tb.scenario.description)} ADSC flies with ADSCGains.testbed() (K_R = (6, 6, 3), K_ω = (20, 20, 10), "
-        "τ_R = 0.05 s, τ_ω = 0.02 s, γ_ω = 20); lee and pid are matched to those gains by the rule above; the "
+        "τ_R = 0.05 s, τ_ω = 0.02 s, γ_ω = 20); lee, pid, indi and l1-lee are matched to those gains by the rule "
+        "above; the "
         "paper-style baselines keep their registry gains. Per-axis IAE = ∫|wrap(Θ_c,i − Θ_enc,i)| dt of the "
         "encoder reading (truth quantised to 0.02°) against the command, in deg·s; IAE_geo from the true attitude."
         "</p>"
@@ -427,13 +430,53 @@ def _estimation_html(tb: TestbedExperiment) -> str:
         "wrap(Θ̂_i − Θ_enc,i) over the run, per axis, in degrees."
         + (
             " With noisy-truth the estimate is the white-noise state measurement, not a filter: the table shows "
-            "that noise (the two-IMU MEKF loop is the scenario paper-testbed-estimated, docs/reproduction.md)."
+            "that noise (the two-IMU MEKF loop is the scenario paper-testbed, docs/reproduction.md)."
             if tb.estimator == "noisy-truth"
             else ""
         )
         + "</p>"
         + _table(head, rows)
         + '<p class="note">File testbed_estimation.csv.</p>'
+    )
+
+
+def _estimated_html(ex: EstimatedExperiment) -> str:
+    """The experiments with the estimator in the loop beside their truth-fed numbers, and the testbed estimators."""
+    rows = [
+        [
+            r["experiment"],
+            r["controller"],
+            r["estimator"],
+            r["metric"],
+            f"{r['truth_fed']:.4g}",
+            f"{r['estimated']:.4g}",
+            f"{r['loss_percent']:+.1f} %",
+            r["status"],
+        ]
+        for r in ex.table_rows()
+    ]
+    est = [
+        [r["estimator"], *(num(r[f"{m}_{ax}_deg"], 2) for m in ("RMS", "max_abs") for ax in AXES), r["status"]]
+        for r in ex.estimator_rows()
+    ]
+    head = ["estimator", *(f"{m} {ax} [deg]" for m in ("RMS", "max") for ax in AXES), "status"]
+    return (
+        "<h2>4. Estimator in the loop</h2>"
+        "<p>The mission and the first Table-4 case flown on their estimated twins (paper-mission-estimated: two "
+        "BMI088-class IMUs, motion capture, rotor vibration; paper-table4-estimated: one BMI088-class IMU; both "
+        "without magnetometer and with the complementary filter), beside the same controller reading the true state "
+        "(the numbers of sections 1 and 2). Same vehicle, disturbances and reference: the difference is what the "
+        "estimate costs.</p>"
+        + _table(
+            ["experiment", "controller", "estimator", "metric", "truth-fed", "estimated", "change", "status"], rows
+        )
+        + '<p class="note">File estimated_loop.csv.</p>'
+        + "<h3>Testbed: each attitude estimator against the encoders</h3>"
+        "<p>ADSC (testbed gains) on the testbed with each estimator in the loop; RMS and max of "
+        "wrap(Θ̂_i − Θ_enc,i) per axis [deg] (the error over time is the figure below).</p>"
+        + _table(head, est)
+        + '<p class="note">File testbed_estimators.csv.</p>'
+        + f'<p class="reading">{_e(" ".join(ex.reading()))}</p>'
     )
 
 
@@ -496,6 +539,8 @@ def html_page(rep: Reproduction, figures: list[tuple[str, str, bytes]]) -> str:
         parts.append(_tuned_html(rep.tuned, [c for c in rep.tuned.controllers if c in rep.gains]))
     if rep.testbed is not None:
         parts += [_testbed_html(rep.testbed), figs(TESTBED_FIGURES)]
+    if rep.estimated is not None:
+        parts += [_estimated_html(rep.estimated), figs(ESTIMATED_FIGURES)]
     overrides = "[sim] seed and the duration" if rep.quick else "[sim] seed"
     parts.append(
         f"<h2>Scenario definitions</h2><p>The shipped TOML of every scenario used (the reproduction "

@@ -12,12 +12,14 @@ from typing import Any
 
 from quadctl.controllers.gains_file import GainsFile
 from quadctl.experiments import plots
+from quadctl.experiments.estimated import EstimatedExperiment
 from quadctl.experiments.mission import MissionExperiment
 from quadctl.experiments.table4 import Table4Experiment
 from quadctl.experiments.testbed_exp import TestbedExperiment
 from quadctl.experiments.tuned import TunedMission, TunedTable4
 
 __all__ = [
+    "ESTIMATED_FIGURES",
     "IAE_DEFINITION",
     "MISSION_FIGURES",
     "TABLE4_FIGURES",
@@ -55,6 +57,8 @@ class Reproduction:
     gains : the gains files laid over the experiments' entries, by controller (``--gains``; empty: registry gains)
     tuned : Table 4 with the equal-budget tuned gains beside the Table-4 gains (None where Table 4 did not run)
     tuned_mission : the mission with the mission-tuned gains beside the default gains (None where it did not run)
+    estimated : the mission and Table 4 with the estimator in the loop and the testbed estimators, for the
+        experiments that ran (:mod:`.estimated`)
     """
 
     out: Path
@@ -71,11 +75,16 @@ class Reproduction:
     tuned: TunedTable4 | None = None
     tuned_mission: TunedMission | None = None
     summary: tuple[str, ...] = ()
+    estimated: EstimatedExperiment | None = None
 
     @property
     def completed(self) -> bool:
         """Whether every run reached its end."""
-        exps = [e for e in (self.mission, self.table4, self.testbed, self.tuned, self.tuned_mission) if e is not None]
+        exps = [
+            e
+            for e in (self.mission, self.table4, self.testbed, self.tuned, self.tuned_mission, self.estimated)
+            if e is not None
+        ]
         return all(e.completed for e in exps)
 
     @property
@@ -171,5 +180,15 @@ TESTBED_FIGURES: tuple[FigureSpec, ...] = (
         "paper-style baselines faded, underneath) and ADSC's four rotor speed commands [rad/s] in rotor colours "
         "with the rotor limits; impacts dotted.",
         plots.testbed_inputs,
+    ),
+)
+
+ESTIMATED_FIGURES: tuple[FigureSpec, ...] = (
+    (
+        "testbed_estimators.png",
+        "The testbed's estimation comparison for each attitude estimator: the error of the estimate ADSC flew on "
+        "against the encoders, wrap(Θ̂_i − Θ_enc,i) [deg] per axis against time [s], each estimator's RMS in the "
+        "corner.",
+        plots.testbed_estimators,
     ),
 )

@@ -102,6 +102,9 @@ TABLE4_ENTRIES: tuple[Entry, ...] = (
     Entry("lee-published", "lee-published", "paper-style"),
     Entry("pid-euler", "pid-euler", "fair (Euler)"),
     Entry("adsc-noadapt", "adsc-noadapt", "ablation"),
+    Entry("indi", "indi", "fair"),
+    Entry("l1-lee", "l1-lee", "fair"),
+    Entry("l1-lee-paper", "l1-lee-paper", "paper-style"),
 )
 #: (PID, Lee, proposed) of the paper-style table.
 PAPER_STYLE_KEYS = ("pid-euler-paper", "lee-published", "adsc")

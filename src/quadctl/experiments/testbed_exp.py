@@ -1,11 +1,11 @@
 """Experiment 3, the paper's 3-DOF testbed (Figs 10–12): the vehicle on a gimbal with ±35° roll/pitch stops,
-a pendulum torque and joint friction, controlled at 100 Hz from two fused noisy IMUs and a biased gyro,
+a pendulum torque and joint friction, controlled at 100 Hz from two IMUs fused by an MEKF,
 scored on the encoders; roll ±20° and yaw ±45° pulses and three "stick impacts" (controller-spec §5.3,
 scenario ``paper-testbed``).
 
-ADSC flies with its testbed gains (:meth:`ADSCGains.testbed`); the fair baselines ``lee`` and ``pid`` are
-matched to *those* gains (:meth:`LeeGains.matched`, :meth:`PIDGains.matched`); the paper-style
-baselines keep their registry gains.
+ADSC flies with its testbed gains (:meth:`ADSCGains.testbed`); the fair baselines ``lee``, ``pid``, ``indi`` and
+``l1-lee`` are matched to *those* gains (:meth:`LeeGains.matched`, :meth:`PIDGains.matched`,
+:meth:`INDIGains.matched`, :meth:`L1LeeGains.matched`); the paper-style baselines keep their registry gains.
 
 Metrics per controller: IAE per Euler axis of the encoder reading against the command,
 ∫|wrap(Θ_c,i − Θ_enc,i)| dt [deg s], their sum, the geodesic IAE of the true attitude against the command
@@ -15,8 +15,8 @@ periods with a rotor command at a limit (chatter shows as a large fraction).
 The paper's "estimation comparison" (its encoders are "used for the purpose of estimation comparisons"), per
 controller: the attitude estimate the controller read, x̂.R as ZYX Euler angles Θ̂, against the encoder reading,
 e_i = wrap(Θ̂_i − Θ_enc,i) [deg]: its RMS √(∫e_i² dt / T) and max |e_i| per axis (:class:`EstimationErrors`).
-The estimate is whatever the scenario's ``[estimator]`` produces: on ``paper-testbed`` (``noisy-truth``) the
-white-noise state measurement, on ``paper-testbed-estimated`` the MEKF fusing the two IMUs.
+The estimate is whatever the scenario's ``[estimator]`` produces: on ``paper-testbed`` the MEKF fusing the two
+IMUs, on ``paper-testbed-noisy-truth`` the white-noise state measurement.
 """
 
 from __future__ import annotations
@@ -31,6 +31,8 @@ from quadctl.angles import wrap_deg
 from quadctl.controllers.adsc import ADSCGains
 from quadctl.controllers.gains import as_overrides
 from quadctl.controllers.gains_file import GainsFile
+from quadctl.controllers.indi import INDIGains
+from quadctl.controllers.l1_lee import L1LeeGains
 from quadctl.controllers.lee import LeeGains
 from quadctl.controllers.pid import PIDGains
 from quadctl.experiments.common import (
@@ -65,7 +67,8 @@ STOP_LIMIT_DEG = 35.0
 
 
 def default_entries(sc: Scenario) -> tuple[Entry, ...]:
-    """ADSC with the testbed gains, the baselines matched to them, and the paper-style baselines."""
+    """ADSC with the testbed gains, the baselines matched to them (Lee, PID, INDI, L1-Lee), and the paper-style
+    baselines."""
     gains = ADSCGains.testbed()
     return (
         Entry("adsc", "adsc", "proposed", as_overrides(gains)),
@@ -73,6 +76,8 @@ def default_entries(sc: Scenario) -> tuple[Entry, ...]:
         Entry("pid", "pid", "fair", as_overrides(PIDGains.matched(gains, sc.nominal))),
         Entry("pid-euler-paper", "pid-euler-paper", "paper-style"),
         Entry("lee-published", "lee-published", "paper-style"),
+        Entry("indi", "indi", "fair", as_overrides(INDIGains.matched(gains, sc.nominal))),
+        Entry("l1-lee", "l1-lee", "fair", as_overrides(L1LeeGains.matched(gains, sc.nominal))),
     )
 
 
@@ -181,8 +186,8 @@ def run_testbed(
 ) -> TestbedExperiment:
     """Fly the testbed with each entry (default :func:`default_entries`; ``quick``: :data:`QUICK_DURATION`);
     ``gains``: gains files by controller name, laid over the entries of that controller (:func:`apply_gains`);
-    ``scenario``: a testbed scenario (default :data:`TESTBED_SCENARIO`; ``paper-testbed-estimated`` flies the
-    two IMUs → MEKF loop)."""
+    ``scenario``: a testbed scenario (default :data:`TESTBED_SCENARIO`, the two IMUs → MEKF loop;
+    ``paper-testbed-noisy-truth`` flies the white-noise state model instead)."""
     sc = load_scenario(scenario).with_options(duration=QUICK_DURATION if quick else None, seed=seed)
     entries = apply_gains(tuple(entries) if entries is not None else default_entries(sc), gains)
     metrics: dict[str, TestbedMetrics] = {}

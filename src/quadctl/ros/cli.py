@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, TextIO
 
 from quadctl.controllers.registry import CONTROLLERS
-from quadctl.ros.defaults import DEFAULT_DURATION, DEFAULT_RATE
+from quadctl.ros.defaults import DEFAULT_DURATION, DEFAULT_RATE, DEFAULT_SCENARIO
 
 if TYPE_CHECKING:  # imported where used: registering the parser imports no JAX
     from quadctl.results import SimResult
@@ -123,7 +123,7 @@ def register(subparsers: Any) -> None:
     )
     t.add_argument("--seed", type=int, metavar="N", help="sensor-noise seed (default: the scenario's)")
     t.add_argument(
-        "--scenario", metavar="NAME", help="an attitude scenario (default: the one the testbed experiment flies)"
+        "--scenario", metavar="NAME", help=f"an attitude scenario without a sensor suite (default: {DEFAULT_SCENARIO})"
     )
     t.add_argument(
         "--bag",

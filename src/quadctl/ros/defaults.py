@@ -3,7 +3,7 @@ parser shows them without importing the simulator; :class:`quadctl.ros.setup.Gra
 
 from __future__ import annotations
 
-__all__ = ["DEFAULT_DURATION", "DEFAULT_RATE", "MAX_RATE"]
+__all__ = ["DEFAULT_DURATION", "DEFAULT_RATE", "DEFAULT_SCENARIO", "MAX_RATE"]
 
 #: Controller (and IMU) rate of the graph [Hz]: the paper's "data interchange was running at 100 Hz".
 DEFAULT_RATE = 100.0
@@ -11,3 +11,7 @@ DEFAULT_RATE = 100.0
 MAX_RATE = 1000.0
 #: Simulated time of ``quadctl ros testbed`` when none is given [s].
 DEFAULT_DURATION = 10.0
+#: The scenario the graph flies when none is given: the testbed with the white-noise state model, the sensing its
+#: simulated rig publishes (``quadctl.node.GimbalRig``: an IMU attitude solution, not the raw readings of the
+#: experiment's ``paper-testbed`` suite, which it refuses).
+DEFAULT_SCENARIO = "paper-testbed-noisy-truth"

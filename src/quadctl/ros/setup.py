@@ -12,9 +12,9 @@ from typing import Any
 from quadctl.controllers.base import Controller
 from quadctl.controllers.registry import CONTROLLERS, make_controller
 from quadctl.errors import ConfigError, require
-from quadctl.experiments.testbed_exp import TESTBED_SCENARIO, default_entries
+from quadctl.experiments.testbed_exp import default_entries
 from quadctl.node import COMMAND_TIMEOUT, Esc
-from quadctl.ros.defaults import DEFAULT_DURATION, DEFAULT_RATE, MAX_RATE
+from quadctl.ros.defaults import DEFAULT_DURATION, DEFAULT_RATE, DEFAULT_SCENARIO, MAX_RATE
 from quadctl.scenarios import Scenario, compile_scenario, load_scenario
 from quadctl.scenarios.schema import validate
 
@@ -25,7 +25,7 @@ __all__ = ["DEFAULT_DURATION", "DEFAULT_RATE", "MAX_RATE", "GraphSettings", "bui
 class GraphSettings:
     """The settings every node of one graph shares (ROS parameters ``/quadctl/...``)."""
 
-    scenario: str = TESTBED_SCENARIO  # shipped name or TOML path (an attitude scenario)
+    scenario: str = DEFAULT_SCENARIO  # shipped name or TOML path (an attitude scenario without a sensor suite)
     controller: str = "adsc"  # a registered controller
     duration: float = DEFAULT_DURATION  # s simulated (lock-step) or wall-clock (real time)
     rate: float = DEFAULT_RATE  # Hz controller and IMU rate
@@ -69,6 +69,13 @@ def build_scenario(s: GraphSettings) -> Scenario:
         out = compile_scenario(validate(data, sc.name), sc.source)
     if out.kind != "attitude":
         raise ConfigError("scenario", s.scenario, 'the ROS testbed flies attitude scenarios (kind = "attitude")')
+    if out.plant.suite is not None:
+        raise ConfigError(
+            "scenario",
+            s.scenario,
+            "has a sensor suite ([[sensors.imu]]): the ROS rig publishes the white-noise IMU attitude solution only "
+            f"(fly {DEFAULT_SCENARIO}, or the suite in process with quadctl simulate)",
+        )
     return out
 
 

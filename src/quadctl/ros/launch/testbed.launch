@@ -5,7 +5,7 @@
 
      `quadctl ros testbed` starts the same graph (and a roscore on a free port) without roslaunch; docs/ros.md. -->
 <launch>
-  <arg name="scenario" default="paper-testbed"/>
+  <arg name="scenario" default="paper-testbed-noisy-truth"/>
   <arg name="controller" default="adsc"/>
   <arg name="realtime" default="false"/>
   <arg name="duration" default="10.0"/>
