@@ -97,3 +97,20 @@ def test_mekf_nees_inside_95_percent_chi2_bounds():
     print(f"mean NEES {mean.mean():.3f} in [{lo:.3f}, {hi:.3f}] at {inside:.1%} of the periods")
     assert inside >= 0.9
     assert lo <= mean.mean() <= hi
+
+
+@pytest.mark.parametrize("omega", [None, (1.0, 0.0, 0.0)])
+def test_mekf_heading_holds_without_a_magnetometer(omega) -> None:
+    """No magnetometer: the heading is unobserved (σ_ψ = σ_att0 = 1 rad), so from the true attitude it may only drift
+    with the gyro's noise. Before the reset re-expressed P in the new body frame (mekf.reset_jacobian) the
+    accelerometer updates moved it 13.7° in 2 s on a static vehicle; the tilt is held as before. 1 kHz, one IMU,
+    static or rolling at 1 rad/s for the first second."""
+    dt, T = 0.001, 2000
+    w = None if omega is None else (lambda t: np.asarray(omega) * (t < 1.0))
+    st = make_stream(T, dt, seed=5, omega=w, with_mag=False, mounts=np.eye(3)[None])
+    xs, _ = run_jit(MEKF.make(), initial_state(np.eye(3)), st.meas, dt)
+    R_hat = np.asarray(xs.R)
+    yaw = lambda M: np.arctan2(M[..., 1, 0], M[..., 0, 0])  # noqa: E731
+    heading = np.degrees(np.abs(np.angle(np.exp(1j * (yaw(R_hat) - yaw(st.R[1:]))))))
+    assert heading.max() < 0.5, heading.max()
+    assert np.degrees(angle_error(R_hat, st.R[1:])).max() < 1.0

@@ -31,8 +31,14 @@ consistent).
 Skipped (gated) when | ‖m‖ − ‖mag_ref‖ | > ``mag_gate`` (a disturbed field).
 
 Every update uses the Joseph form P ← (I − KH) P (I − KH)ᵀ + K R Kᵀ followed by P ← ½(P + Pᵀ), and is followed by
-the reset (Markley 2003): R̂ ← R̂ exp(δθ), b̂ ← b̂ + Δb, x ← 0, so the next measurement is linearised about the newest
-estimate. The reset's own first-order change of P (of the order of ‖δθ‖) is neglected, as in Markley & Crassidis.
+the reset (Markley 2003): R̂ ← R̂ exp(δθ̂), b̂ ← b̂ + Δb̂, x ← 0, so the next measurement is linearised about the newest
+estimate, and P ← G P Gᵀ with G = blockdiag(exp(−δθ̂^), I): the error is re-expressed in the new body frame,
+δθ' = exp(−δθ̂^) δθ − δθ̂ (exact for a heading error of any size, R = R̂ Rz-about-R̂ᵀe3; to first order equal to
+Markley & Crassidis' I − ½δθ̂^ for small errors). Markley & Crassidis neglect this term; with an unobserved heading
+(no magnetometer, σ_ψ ~ 1 rad) that left the heading's large variance behind in the old body frame at every tilt
+correction, the accelerometer updates then moved the heading through the spurious correlation, and the estimate
+lost 14° of heading in 2 s on a static vehicle (docs/estimation.md; the test
+``test_mekf_heading_holds_without_a_magnetometer``).
 """
 
 from __future__ import annotations
@@ -143,10 +149,20 @@ def joseph_update(P: Array, K: Array, H: Array, Rn: Array) -> Array:
     return 0.5 * (P + P.T)
 
 
+def reset_jacobian(d: Array) -> Array:
+    """G (6×6) of the reset R̂ ← R̂ exp(d): the attitude error moves to the new body frame, δθ' = exp(−d^) δθ − d,
+    the bias error is unchanged (module docstring)."""
+    Z3 = jnp.zeros((3, 3))
+    return jnp.block([[so3.exp(-d), Z3], [Z3, jnp.eye(3)]])
+
+
 def _apply(R: Array, b: Array, P: Array, dx: Array, P_new: Array, use: Array) -> tuple[Array, Array, Array]:
-    """The reset R̂ ← R̂ exp(δθ), b̂ ← b̂ + Δb where ``use``; otherwise everything unchanged."""
-    R_new = so3.orthonormalize(R @ so3.exp(jnp.where(use, dx[:3], 0.0)))
-    return R_new, b + jnp.where(use, dx[3:], 0.0), jnp.where(use, P_new, P)
+    """The reset R̂ ← R̂ exp(δθ), b̂ ← b̂ + Δb, P ← G P Gᵀ where ``use``; otherwise everything unchanged."""
+    d = jnp.where(use, dx[:3], 0.0)
+    G = reset_jacobian(d)
+    P_new = G @ P_new @ G.T
+    R_new = so3.orthonormalize(R @ so3.exp(d))
+    return R_new, b + jnp.where(use, dx[3:], 0.0), jnp.where(use, 0.5 * (P_new + P_new.T), P)
 
 
 def _accel_update(R: Array, b: Array, P: Array, a: Array, ok: Array, gains: MEKFGains, dt: float) -> tuple:

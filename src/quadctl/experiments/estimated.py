@@ -4,8 +4,8 @@ compared on the encoders.
 * **Mission** (``paper-mission-estimated``: two BMI088-class IMUs off the CoM, a motion-capture fix, rotor
   vibration, the complementary filter) against ``paper-mission`` (the controller reads the true state): whole-
   flight RMS ‖e_p‖ [m] of each controller of :data:`ESTIMATED_KEYS` in both, and what it loses.
-* **Table 4** (``paper-table4-estimated``: one BMI088-class IMU, the complementary filter, no magnetometer)
-  against ``paper-table4``: IAE_geo [deg s] of the same controllers.
+* **Table 4** (``paper-table4-estimated``: one BMI088-class IMU, the MEKF, no magnetometer) against
+  ``paper-table4``: IAE_geo [deg s] of the same controllers.
 * **Testbed estimators**: ADSC (testbed gains) on ``paper-testbed`` with each attitude estimator of
   :data:`TESTBED_ESTIMATORS` in the loop, the estimate Θ̂ (ZYX Euler) against the encoders Θ_enc: the error
   e_i = wrap(Θ̂_i − Θ_enc,i) [deg] over time, its RMS and max per axis (the paper's "estimation comparison" done

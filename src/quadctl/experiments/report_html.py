@@ -463,8 +463,8 @@ def _estimated_html(ex: EstimatedExperiment) -> str:
     return (
         "<h2>4. Estimator in the loop</h2>"
         "<p>The mission and the first Table-4 case flown on their estimated twins (paper-mission-estimated: two "
-        "BMI088-class IMUs, motion capture, rotor vibration; paper-table4-estimated: one BMI088-class IMU; both "
-        "without magnetometer and with the complementary filter), beside the same controller reading the true state "
+        "BMI088-class IMUs, motion capture, rotor vibration, the complementary filter; paper-table4-estimated: one "
+        "BMI088-class IMU, the MEKF; both without magnetometer), beside the same controller reading the true state "
         "(the numbers of sections 1 and 2). Same vehicle, disturbances and reference: the difference is what the "
         "estimate costs.</p>"
         + _table(
