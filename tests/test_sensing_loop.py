@@ -169,18 +169,27 @@ def _shipped_data(name: str) -> dict[str, Any]:
     return tomllib.loads(text)
 
 
+#: The truth-fed scenario of each estimated one (the same vehicle and rates with the white-noise state model).
+TRUTH_FED = {
+    "paper-mission-estimated": "paper-mission",
+    "paper-table4-estimated": "paper-table4",
+    "paper-testbed": "paper-testbed-noisy-truth",
+    "paper-testbed-uncalibrated": "paper-testbed-noisy-truth",
+}
+
+
 @pytest.mark.parametrize("name", ESTIMATED)
 def test_estimated_scenarios_validate_and_compile(name: str) -> None:
-    """The shipped estimator-in-the-loop scenarios: their keys validate, and with ``truth`` in place of their
-    estimator (whose module is on the estimation branch) their sensor suite compiles."""
+    """The shipped estimator-in-the-loop scenarios: their keys validate, their sensor suite compiles (also with
+    ``truth`` in place of their estimator), and their truth-fed twin has the same timing and no suite."""
     data = _shipped_data(name)
     spec = validate(data, name)
-    assert spec.estimator.kind == "mekf" and spec.sensors.imu
+    assert spec.estimator.kind in ("mekf", "complementary") and spec.sensors.imu
     data["estimator"] = {"kind": "truth"}
     sc = compile_scenario(validate(data, name))
     assert sc.plant.suite is not None and sc.plant.suite.imus.n == len(spec.sensors.imu)
-    base = load_scenario(name.removesuffix("-estimated"))
-    assert base.plant.suite is None and isinstance(base.plant.estimator, NoisyTruth)  # defaults unchanged
+    base = load_scenario(TRUTH_FED[name])
+    assert base.plant.suite is None and isinstance(base.plant.estimator, NoisyTruth)
     assert sc.timing == base.timing
 
 
