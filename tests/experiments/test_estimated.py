@@ -29,7 +29,7 @@ def test_loss_is_relative_growth_and_the_reading_names_failed_runs() -> None:
     bad = EstimatedRow("mission", "lee", "mekf", "RMS ‖e_p‖ [m]", 0.5, 3.0, "CRASHED")
     assert ok.loss == pytest.approx(0.2)
     text = " ".join(EstimatedExperiment(rows=(ok, bad), testbed=()).reading())
-    assert "ADSC +20 %" in text and "Lee (crashed) did not complete" in text
+    assert "ADSC +20 %" in text and "+20.0" not in text and "Lee (crashed) did not complete" in text
     assert EstimatedExperiment(rows=(ok,), testbed=()).completed
     assert not EstimatedExperiment(rows=(ok, bad), testbed=()).completed
 

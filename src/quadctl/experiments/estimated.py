@@ -135,7 +135,7 @@ class EstimatedExperiment:
             failed = [r for r in rows if r.status != "COMPLETED"]
             head = f"With the {_ESTIMATOR_PROSE.get(rows[0].estimator, rows[0].estimator)} estimate in the loop"
             if done:
-                parts = ", ".join(f"{_prose(r.controller)} {100 * r.loss:+.0f} %" for r in done)
+                parts = ", ".join(f"{_prose(r.controller)} {_percent(100 * r.loss)}" for r in done)
                 best = min(done, key=lambda r: r.estimated)
                 s.append(
                     f"{head} the {what} changes by: {parts}; lowest with the estimate: {_prose(best.controller)} "
@@ -160,6 +160,11 @@ class EstimatedExperiment:
 
 #: How the reading names each estimator.
 _ESTIMATOR_PROSE = {"mekf": "MEKF", "complementary": "complementary-filter", "madgwick": "Madgwick"}
+
+
+def _percent(x: float) -> str:
+    """A signed change in percent: whole numbers from 10 % on, one decimal below."""
+    return f"{x:+.0f} %" if abs(x) >= 10.0 else f"{x:+.1f} %"
 
 
 def _prose(key: str) -> str:

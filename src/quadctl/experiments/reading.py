@@ -62,12 +62,13 @@ def _mission_sentences(m: MissionExperiment) -> list[str]:
     if "adsc" not in tot:
         return []
     s = []
-    fair = {k: tot[k] for k in ("pid", "lee") if k in tot}
+    fair = {e.key: tot[e.key] for e in m.entries if e.setting == "fair" and e.key in tot}
     if fair:
         best = min(fair, key=fair.get)
         verdict = "has the lowest" if tot["adsc"] < fair[best] else "does not have the lowest"
         s.append(
-            f"In the mission ADSC {verdict} whole-flight RMS position error, {tot['adsc']:.3f} m against "
+            f"In the mission ADSC {verdict} whole-flight RMS position error of the bandwidth-matched controllers, "
+            f"{tot['adsc']:.3f} m against "
             + " and ".join(f"{fair[k]:.3f} m ({_prose(k)})" for k in fair)
             + (
                 ", Lee's large error being the steady sag of a controller without integral action under the "
@@ -109,9 +110,9 @@ def _table4_sentences(t: Table4Experiment) -> list[str]:
         paper_pid = [c.paper[0] / c.paper[2] for c in cases]
         paper_lee = [c.paper[1] / c.paper[2] for c in cases]
         s.append(
-            f"In Table 4 with bandwidth-matched baselines ADSC has the lowest IAE_geo in {wins} of {len(cases)} "
-            f"cases, but the margins are small: PID/ADSC = {_span(pid)} and Lee/ADSC = {_span(lee)}, against "
-            f"the paper's {_span(paper_pid, '{:.1f}')} and {_span(paper_lee, '{:.1f}')}."
+            f"In Table 4 with the paper's two baselines matched in bandwidth ADSC has a lower IAE_geo than both in "
+            f"{wins} of {len(cases)} cases, but the margins are small: PID/ADSC = {_span(pid)} and Lee/ADSC = "
+            f"{_span(lee)}, against the paper's {_span(paper_pid, '{:.1f}')} and {_span(paper_lee, '{:.1f}')}."
         )
         rise = {}
         for k in ("adsc", "pid", "lee", "adsc-noadapt"):
