@@ -82,7 +82,7 @@ def test_a_file_for_another_controller_gets_the_same_message_from_every_command(
     for command, args in _commands(path, tmp_path).items():
         (line,) = _errors(args, capsys)
         if command == "reproduce":
-            assert line.startswith(head + "any of 'adsc', 'adsc-noadapt', 'lee', "), line
+            assert line.startswith(head + "any of 'adsc', 'adsc-noadapt', 'indi', 'l1-lee', "), line
         else:
             assert line == head + "'lee'", command
     assert not (tmp_path / "out").exists()

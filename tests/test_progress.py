@@ -125,11 +125,14 @@ def test_reproduce_bar_measures_compile_time_from_jax_events(monkeypatch: pytest
 
 
 def test_reproduce_expects_one_compile_per_controller_structure() -> None:
-    """Table 4 flies 7 registered controllers and 4 tuned twins; lee-published flies lee's program with other
-    gains, pid-euler pid-euler-paper's, so 5 programs compile; the mission's noisy check compiles its 4 again."""
+    """Table 4 flies 10 registered controllers and the tuned twins; lee-published flies lee's program with other
+    gains, pid-euler pid-euler-paper's, l1-lee-paper l1-lee's, so 7 programs compile; the mission's noisy check
+    compiles the tuned controllers' again, and each experiment's estimated twin (another plant structure) one per
+    controller it flies (experiments.estimated)."""
+    from quadctl.experiments.estimated import ESTIMATED_KEYS
     from quadctl.experiments.report import programs
     from quadctl.experiments.tuned import TUNED_CONTROLLERS
 
-    assert programs(("table4",)) == 5
-    assert programs(("mission",)) == 5 + len(TUNED_CONTROLLERS)
+    assert programs(("table4",)) == 7 + len(ESTIMATED_KEYS)
+    assert programs(("mission",)) == 7 + len(TUNED_CONTROLLERS) + len(ESTIMATED_KEYS)
     assert programs(("mission", "table4")) == programs(("mission",)) + programs(("table4",))

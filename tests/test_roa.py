@@ -14,10 +14,15 @@ from quadctl.sim import ExitStatus
 pytestmark = pytest.mark.filterwarnings("ignore::quadctl.errors.NonPhysicalInertiaWarning")
 
 
+#: Seconds per run: 90° about z at 5 rad/s takes Lee 2.6 s to converge with the attitude-first mixer (which gives
+#: up yaw when the rotors saturate; 3 s sufficed with air-mode), the random axis 3.8 s, plus the 1 s hold.
+DURATION = 5.0
+
+
 @pytest.fixture(scope="module")
 def lee_roa():
-    """Lee on the paper-table4 plant: 0°, 90°, 180° about x, z and a random axis; rates 0 and 5 rad/s; 3 s."""
-    return run_roa(["lee"], angles_deg=[0, 90, 180], rates=[0, 5], axes=roa_axes(1)[[0, 2, 7]], duration=3.0)
+    """Lee on the paper-table4 plant: 0°, 90°, 180° about x, z and a random axis; rates 0 and 5 rad/s."""
+    return run_roa(["lee"], angles_deg=[0, 90, 180], rates=[0, 5], axes=roa_axes(1)[[0, 2, 7]], duration=DURATION)
 
 
 @pytest.mark.slow
@@ -35,7 +40,7 @@ def test_convergence_from_0_and_90_degrees(lee_roa) -> None:
     r = lee_roa
     assert r.converged[0, :2].all()
     assert np.all(r.t_converge[0, 0, :, 0] == 0.0)  # at the goal from the start
-    assert np.all(r.t_converge[0, 1] > 0.0) and np.all(r.t_converge[0, 1] <= 3.0 - r.hold)
+    assert np.all(r.t_converge[0, 1] > 0.0) and np.all(r.t_converge[0, 1] <= DURATION - r.hold)
 
 
 @pytest.mark.slow

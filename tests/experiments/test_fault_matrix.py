@@ -27,7 +27,7 @@ EXPECTED = {
     "rotor 1 loss 30 %": (R, D, D),
     "rotor 1 loss 100 %": (C, C, C),
     "rotor 1 stuck": (D, D, D),
-    "rotor 1 stuck at 95 %": (C, C, C),
+    "rotor 1 stuck at 95 %": (D, C, D),  # airmode (before errata E29): (C, C, C)
     "speed limit 70.5 rad/s": (R, R, R),
     "speed limit 69.5 rad/s": (C, C, C),
     "sensor noise": (R, R, R),

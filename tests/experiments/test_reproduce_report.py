@@ -149,8 +149,11 @@ def test_cli_reproduce_only(quick_report: Reproduction, tmp_path: Path, capsys: 
             "table4_paper_style.csv",
             "table4_fair.csv",
             "table4_tuned.csv",
+            "estimated_loop.csv",  # only Table 4's estimated twin
         ]
     )
+    twin = (tmp_path / "estimated_loop.csv").read_text(encoding="utf-8").splitlines()
+    assert twin[0].startswith("experiment,") and {row.split(",")[0] for row in twin[1:]} == {"table4"}
     for name in ("table4_fair.csv", "table4_runs.csv"):  # same numbers as the full quick reproduction
         assert (tmp_path / name).read_bytes() == (quick_report.out / name).read_bytes()
 

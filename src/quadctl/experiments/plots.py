@@ -72,8 +72,8 @@ STYLE: dict[str, dict[str, object]] = {
     "lee-published": {"color": "#9467bd", "ls": "--", "lw": 1.2},
     "adsc-noadapt": {"color": "#7f7f7f", "ls": ":", "lw": 1.4},
     "indi": {"color": "#e377c2", "ls": "-", "lw": 1.2},
-    "l1-lee": {"color": "#17becf", "ls": "-", "lw": 1.2},
-    "l1-lee-paper": {"color": "#17becf", "ls": "--", "lw": 1.2},
+    "l1-lee": {"color": "#393b79", "ls": "-", "lw": 1.2},
+    "l1-lee-paper": {"color": "#393b79", "ls": "--", "lw": 1.2},
 }
 #: Colours of the attitude estimators (none of them a controller's colour).
 ESTIMATOR_COLORS = {"complementary": "#1b9e77", "madgwick": "#d95f02", "mekf": "#7570b3"}
