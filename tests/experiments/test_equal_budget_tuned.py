@@ -42,7 +42,7 @@ ROOT = Path(__file__).resolve().parents[2]
 @pytest.mark.parametrize("scenario", [TUNING_SCENARIO, MISSION_TUNING_SCENARIO])
 def test_every_controller_ships_gains_tuned_on_the_same_budget(scenario: str) -> None:
     files = load_tuned(scenario=scenario)  # checked for their controller and scenario: names, shapes, ranges
-    assert list(files) == list(TUNED_CONTROLLERS) == ["adsc", "pid", "pid-euler", "lee"]
+    assert list(files) == list(TUNED_CONTROLLERS) == ["adsc", "pid", "pid-euler", "lee", "indi", "l1-lee"]
     keys = ("scenario", "method", "budget", "plants", "seed", "simulated_steps", "held_out_plants")
     budgets = {tuple(f.meta[k] for k in keys) for f in files.values()}
     assert len(budgets) == 1  # equal budget, plants, seed, method, held-out set

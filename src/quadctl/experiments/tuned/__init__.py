@@ -1,7 +1,8 @@
 """Equal-budget tuned gains of the Table-4 and mission controllers, shipped as package data, and the script that
 makes them.
 
-Every controller of the comparison (:data:`TUNED_CONTROLLERS`: ``adsc``, ``pid``, ``pid-euler``, ``lee``) is tuned
+Every controller of the comparison (:data:`TUNED_CONTROLLERS`: ``adsc``, ``pid``, ``pid-euler``, ``lee``, ``indi``,
+``l1-lee``) is tuned
 by :func:`quadctl.tune.tune` with the same settings: one tuning scenario (:data:`TUNING_SCENARIO` for Table 4,
 :data:`MISSION_TUNING_SCENARIO` for the mission), Optuna TPE, the same ``budget`` of trials on the same
 :data:`PLANTS` sampled plants (so the same number of simulated vehicle-steps) and the same seed. Each result is
@@ -72,8 +73,8 @@ __all__ = [
     "tuning_budget",
 ]
 
-#: The Table-4 controllers that get the equal budget (ADSC and the three matched baselines).
-TUNED_CONTROLLERS = ("adsc", "pid", "pid-euler", "lee")
+#: The controllers that get the equal budget (ADSC and the five matched baselines).
+TUNED_CONTROLLERS = ("adsc", "pid", "pid-euler", "lee", "indi", "l1-lee")
 #: The scenario every controller is tuned on for the Table-4 comparison (files in this folder).
 TUNING_SCENARIO = "paper-table4"
 #: The scenario of the mission comparison's tuning (files in the sub-folder ``mission/``).
@@ -119,7 +120,14 @@ TUNED_SUFFIX = "-tuned"
 #: for fewer saturated periods.
 TRADE_RISE = 0.01
 #: How the sentences of :meth:`TunedTable4.reading` name each controller.
-_NAMES = {"adsc": "ADSC", "pid": "the quaternion PID", "pid-euler": "the Euler PID", "lee": "Lee"}
+_NAMES = {
+    "adsc": "ADSC",
+    "pid": "the quaternion PID",
+    "pid-euler": "the Euler PID",
+    "lee": "Lee",
+    "indi": "INDI",
+    "l1-lee": "L1-Lee",
+}
 
 
 def _check_scenario(scenario: str) -> str:
