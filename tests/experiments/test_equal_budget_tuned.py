@@ -141,7 +141,8 @@ def test_the_mission_section_and_its_sentence_follow_the_numbers(quick_report: R
     assert f'<p class="reading">{html.escape(reading, quote=False)}</p>' in text
     order = sorted(TUNED_CONTROLLERS, key=lambda k: tm.rms(k, True))
     w, r = order[:2]
-    margin = 100 * (tm.rms(r, True) / tm.rms(w, True) - 1)
+    margin = 100 * (1 - tm.rms(w, True) / tm.rms(r, True))  # "x % below" the runner-up: relative to its error
+    assert 0.0 <= margin < 100.0
     assert f"{_NAMES[w]} has the lowest RMS ‖e_p‖ over the mission, {tm.rms(w, True):.3f} m, {margin:.1f} %" in reading
     for k in TUNED_CONTROLLERS:
         assert f"{100 * (tm.rms(k, True) / tm.rms(k, False) - 1):+.1f} % ({_NAMES[k]})" in reading

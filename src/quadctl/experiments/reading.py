@@ -331,10 +331,15 @@ def tuned_caveats(tuned: Any | None, tuned_mission: Any | None) -> list[str]:
                 for c in cases
                 if best[c.scenario] == w
             ]
+            tail = (
+                f"with the Table-4 gains ADSC was lowest in {before} of {len(cases)}, so its Table-4 lead comes from "
+                "the baselines' tuning"
+                if before
+                else "ADSC was not the lowest with the Table-4 gains either"
+            )
             s.append(
                 f"Caveat: after equal-budget tuning of every controller {_name(w)} has the lowest Table-4 IAE_geo in "
-                f"{n} of {len(cases)} cases ({_span(below, '{:.1f}')} % below ADSC); with the Table-4 gains ADSC "
-                f"was lowest in {before} of {len(cases)}, so its Table-4 lead comes from the baselines' tuning."
+                f"{n} of {len(cases)} cases ({_span(below, '{:.1f}')} % below ADSC); {tail}."
             )
     if tuned_mission is not None and "adsc" in tuned_mission.controllers and len(tuned_mission.controllers) > 1:
         tm = tuned_mission

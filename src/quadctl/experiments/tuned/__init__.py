@@ -130,6 +130,11 @@ _NAMES = {
 }
 
 
+def _count(n: int) -> str:
+    """A small count in words (the controllers compared)."""
+    return ("two", "three", "four", "five", "six", "seven", "eight")[n - 2] if 2 <= n <= 8 else str(n)
+
+
 def _check_scenario(scenario: str) -> str:
     if scenario not in FOLDERS:
         raise ConfigError("--scenario", scenario, f"must be one of {', '.join(FOLDERS)}")
@@ -438,8 +443,9 @@ class TunedTable4(_EqualBudget):
             {
                 c.scenario: 100.0
                 * (
-                    self.iae(c.scenario, order[c.scenario][1], True) / self.iae(c.scenario, order[c.scenario][0], True)
-                    - 1.0
+                    1.0
+                    - self.iae(c.scenario, order[c.scenario][0], True)
+                    / self.iae(c.scenario, order[c.scenario][1], True)
                 )
                 for c in cases
             }
@@ -467,7 +473,7 @@ class TunedTable4(_EqualBudget):
                 s.append(f"{head}, the lowest IAE_geo goes to {counts} of the {len(cases)} cases ({per}).")
             before = {k: sum(ranked(c, False)[0] == k for c in cases) for k in ctrls}
             s.append(
-                "With the Table-4 gains the lowest of these four was "
+                f"With the Table-4 gains the lowest of these {_count(len(ctrls))} was "
                 + ", ".join(f"{_name(k)} in {n}" for k, n in before.items() if n)
                 + f" of the {len(cases)} cases."
             )
@@ -637,11 +643,11 @@ class TunedMission(_EqualBudget):
             w, r = tuned[0], tuned[1]
             s.append(
                 f"{_budget_phrase(b)}, {_name(w)} has the lowest RMS ‖e_p‖ over the mission, "
-                f"{self.rms(w, True):.3f} m, {100 * (self.rms(r, True) / self.rms(w, True) - 1):.1f} % below "
+                f"{self.rms(w, True):.3f} m, {100 * (1 - self.rms(w, True) / self.rms(r, True)):.1f} % below "
                 f"{_name(r)} ({self.rms(r, True):.3f} m)."
             )
             s.append(
-                f"With the default gains the lowest of these four was {_name(default[0])}'s, "
+                f"With the default gains the lowest of these {_count(len(ctrls))} was {_name(default[0])}'s, "
                 f"{self.rms(default[0], False):.3f} m."
             )
         s.append(
