@@ -36,6 +36,11 @@ def _prose(key: str) -> str:
     return _PROSE.get(key, key)
 
 
+def _listing(items: Sequence[str]) -> str:
+    """``a``, ``a and b``, ``a, b and c``."""
+    return items[0] if len(items) == 1 else ", ".join(items[:-1]) + " and " + items[-1]
+
+
 def _span(vals: Sequence[float], fmt: str = "{:.2f}") -> str:
     lo, hi = min(vals), max(vals)
     return fmt.format(lo) if fmt.format(lo) == fmt.format(hi) else f"{fmt.format(lo)}–{fmt.format(hi)}"
@@ -69,7 +74,7 @@ def _mission_sentences(m: MissionExperiment) -> list[str]:
         s.append(
             f"In the mission ADSC {verdict} whole-flight RMS position error of the bandwidth-matched controllers, "
             f"{tot['adsc']:.3f} m against "
-            + " and ".join(f"{fair[k]:.3f} m ({_prose(k)})" for k in fair)
+            + _listing([f"{fair[k]:.3f} m ({_prose(k)})" for k in fair])
             + (
                 ", Lee's large error being the steady sag of a controller without integral action under the "
                 "+20 % mass, −10 % K_b mismatch"
