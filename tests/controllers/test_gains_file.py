@@ -99,7 +99,9 @@ def test_the_shipped_tuned_files_load_with_their_numbers() -> None:
 
     root = Path(str(resources.files("quadctl.experiments.tuned")))
     paths = sorted(root.rglob("*.toml"))
-    assert len(paths) == 8
+    from quadctl.experiments.tuned import FOLDERS, TUNED_CONTROLLERS
+
+    assert len(paths) == len(FOLDERS) * len(TUNED_CONTROLLERS)  # one per controller and tuning scenario
     for p in paths:
         gf = read_gains(p, p.stem)
         raw = tomllib.loads(p.read_text())
