@@ -14,7 +14,6 @@ from quadctl.experiments.estimated import (
     TESTBED_ESTIMATORS,
     EstimatedExperiment,
     EstimatedRow,
-    with_estimator,
 )
 from quadctl.experiments.report import Reproduction
 from quadctl.experiments.testbed_exp import AXES
@@ -34,11 +33,11 @@ def test_loss_is_relative_growth_and_the_reading_names_failed_runs() -> None:
     assert not EstimatedExperiment(rows=(ok, bad), testbed=()).completed
 
 
-def test_with_estimator_changes_only_the_estimator() -> None:
+def test_with_options_changes_only_the_estimator() -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the paper's inertia (errata E22)
         sc = load_scenario("paper-testbed")
-        other = with_estimator(sc, "complementary")
+        other = sc.with_options(estimator="complementary")
     assert sc.plant.estimator.name == "mekf" and other.plant.estimator.name == "complementary"
     assert other.name == sc.name and other.duration == sc.duration and other.plant.suite is not None
 

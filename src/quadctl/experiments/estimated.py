@@ -17,7 +17,7 @@ only in ``[sensors]`` and ``[estimator]``), so the difference is what the estima
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -27,11 +27,12 @@ from quadctl.angles import wrap_deg
 from quadctl.experiments.common import Entry, RunBar, run_entry
 from quadctl.experiments.mission import QUICK_DURATION as MISSION_QUICK
 from quadctl.experiments.mission import MissionExperiment
+from quadctl.experiments.reading import _name
 from quadctl.experiments.table4 import QUICK_DURATION as TABLE4_QUICK
 from quadctl.experiments.table4 import RunMetrics, Table4Experiment
-from quadctl.experiments.testbed_exp import AXES, EstimationErrors, TestbedExperiment, estimation_errors
-from quadctl.scenarios import Scenario, compile_scenario, load_scenario
-from quadctl.scenarios.schema import validate
+from quadctl.experiments.testbed_exp import EstimationErrors, TestbedExperiment, estimation_errors
+from quadctl.results import SimResult
+from quadctl.scenarios import Scenario, load_scenario
 from quadctl.sensors.encoders import encoder_reading
 
 __all__ = [
@@ -41,9 +42,7 @@ __all__ = [
     "EstimatedExperiment",
     "EstimatedRow",
     "EstimatorRun",
-    "estimated_runs",
     "run_estimated",
-    "with_estimator",
 ]
 
 #: The controllers flown with the estimator in the loop: ADSC and the bandwidth-matched baselines.
@@ -115,13 +114,7 @@ class EstimatedExperiment:
 
     def estimator_rows(self) -> list[dict[str, Any]]:
         """``testbed_estimators.csv``: one row per estimator, RMS and max error per axis [deg]."""
-        out = []
-        for r in self.testbed:
-            row: dict[str, Any] = {"estimator": r.estimator}
-            row |= {f"RMS_{ax}_deg": r.errors.rms[i] for i, ax in enumerate(AXES)}
-            row |= {f"max_abs_{ax}_deg": r.errors.max[i] for i, ax in enumerate(AXES)}
-            out.append(row | {"status": r.status})
-        return out
+        return [{"estimator": r.estimator, **r.errors.columns(), "status": r.status} for r in self.testbed]
 
     def reading(self) -> list[str]:
         """Sentences from the numbers: how much each controller loses with the estimate, and which estimator is
@@ -135,16 +128,16 @@ class EstimatedExperiment:
             failed = [r for r in rows if r.status != "COMPLETED"]
             head = f"With the {_ESTIMATOR_PROSE.get(rows[0].estimator, rows[0].estimator)} estimate in the loop"
             if done:
-                parts = ", ".join(f"{_prose(r.controller)} {_percent(100 * r.loss)}" for r in done)
+                parts = ", ".join(f"{_name(r.controller)} {_percent(100 * r.loss)}" for r in done)
                 best = min(done, key=lambda r: r.estimated)
                 s.append(
-                    f"{head} the {what} changes by: {parts}; lowest with the estimate: {_prose(best.controller)} "
+                    f"{head} the {what} changes by: {parts}; lowest with the estimate: {_name(best.controller)} "
                     f"({best.estimated:.3g})."
                 )
             if failed:
                 s.append(
                     f"{head} the {what.split(' ')[0]} run of "
-                    + ", ".join(f"{_prose(r.controller)} ({r.status.lower()})" for r in failed)
+                    + ", ".join(f"{_name(r.controller)} ({r.status.lower()})" for r in failed)
                     + " did not complete."
                 )
         if self.testbed:
@@ -167,33 +160,47 @@ def _percent(x: float) -> str:
     return f"{x:+.0f} %" if abs(x) >= 10.0 else f"{x:+.1f} %"
 
 
-def _prose(key: str) -> str:
-    from quadctl.experiments.reading import _name
-
-    return _name(key)
-
-
-def with_estimator(sc: Scenario, kind: str) -> Scenario:
-    """``sc`` with ``[estimator] kind`` replaced (its gains reset to the estimator's defaults), compiled again."""
-    data = sc.spec.model_dump()
-    data["estimator"] = {"kind": kind}
-    return compile_scenario(validate(data, sc.name), sc.source)
+def _fly(sc: Scenario, entry: Entry, bar: RunBar | None, label: str) -> SimResult:
+    """``entry`` on ``sc``, with the progress bar's start and done around it."""
+    if bar is not None:
+        bar.start(f"{label} / {entry.key}")
+    result = run_entry(sc, entry)
+    if bar is not None:
+        bar.done()
+    return result
 
 
-def estimated_runs(n_keys: int = len(ESTIMATED_KEYS)) -> int:
-    """Runs of :func:`run_estimated`: each controller on the two estimated twins, and the testbed estimators."""
-    return 2 * n_keys + len(TESTBED_ESTIMATORS)
-
-
-def _fly(sc: Scenario, entries: Sequence[Entry], bar: RunBar | None, label: str) -> dict[str, Any]:
-    out = {}
+def _twin_rows(
+    experiment: str,
+    entries: Sequence[Entry],
+    quick_duration: float,
+    quick: bool,
+    seed: int,
+    bar: RunBar | None,
+    metric: str,
+    truth_fed: Callable[[str], float],
+    estimated: Callable[[SimResult], float],
+) -> list[EstimatedRow]:
+    """The controllers of :data:`ESTIMATED_KEYS` among ``entries`` on ``experiment``'s estimated twin, one row each:
+    ``truth_fed(key)`` from the experiment that ran, ``estimated(result)`` from the twin's run."""
+    sc = load_scenario(ESTIMATED_SCENARIOS[experiment][1])
+    sc = sc.with_options(duration=quick_duration if quick else None, seed=seed)
+    rows = []
     for e in entries:
-        if bar is not None:
-            bar.start(f"{label} / {e.key}")
-        out[e.key] = run_entry(sc, e)
-        if bar is not None:
-            bar.done()
-    return out
+        if e.key in ESTIMATED_KEYS:
+            res = _fly(sc, e, bar, f"estimated {experiment}")
+            rows.append(
+                EstimatedRow(
+                    experiment,
+                    e.key,
+                    str(sc.plant.estimator.name),
+                    metric,
+                    truth_fed(e.key),
+                    estimated(res),
+                    res.status.name,
+                )
+            )
+    return rows
 
 
 def run_estimated(
@@ -208,43 +215,35 @@ def run_estimated(
     same entries, gains included) and the testbed estimators; ``quick`` shortens them as the experiments."""
     rows: list[EstimatedRow] = []
     if mission is not None:
-        sc = load_scenario(ESTIMATED_SCENARIOS["mission"][1])
-        sc = sc.with_options(duration=MISSION_QUICK if quick else None, seed=seed)
-        entries = [e for e in mission.entries if e.key in ESTIMATED_KEYS]
-        for key, res in _fly(sc, entries, bar, "estimated mission").items():
-            rows.append(
-                EstimatedRow(
-                    "mission",
-                    key,
-                    str(sc.plant.estimator.name),
-                    "RMS ‖e_p‖ [m]",
-                    float(mission.metrics[key]["total"]["pos.norm.rms"]),
-                    float(res.metrics()["total"]["pos.norm.rms"]),
-                    res.status.name,
-                )
-            )
+        rows += _twin_rows(
+            "mission",
+            mission.entries,
+            MISSION_QUICK,
+            quick,
+            seed,
+            bar,
+            "RMS ‖e_p‖ [m]",
+            lambda key: float(mission.metrics[key]["total"]["pos.norm.rms"]),
+            lambda res: float(res.metrics()["total"]["pos.norm.rms"]),
+        )
     if table is not None:
-        base, twin = ESTIMATED_SCENARIOS["table4"]
-        sc = load_scenario(twin).with_options(duration=TABLE4_QUICK if quick else None, seed=seed)
-        entries = [e for e in table.entries if e.key in ESTIMATED_KEYS]
-        for key, res in _fly(sc, entries, bar, "estimated table4").items():
-            rows.append(
-                EstimatedRow(
-                    "table4",
-                    key,
-                    str(sc.plant.estimator.name),
-                    "IAE_geo [deg s]",
-                    table.runs[(base, key)].iae_geo,
-                    RunMetrics.from_result(res).iae_geo,
-                    res.status.name,
-                )
-            )
+        base = ESTIMATED_SCENARIOS["table4"][0]
+        rows += _twin_rows(
+            "table4",
+            table.entries,
+            TABLE4_QUICK,
+            quick,
+            seed,
+            bar,
+            "IAE_geo [deg s]",
+            lambda key: table.runs[(base, key)].iae_geo,
+            lambda res: RunMetrics.from_result(res).iae_geo,
+        )
     runs: list[EstimatorRun] = []
     if testbed is not None:
         adsc = next(e for e in testbed.entries if e.key == "adsc")
         for kind in TESTBED_ESTIMATORS:
-            sc = with_estimator(testbed.scenario, kind)
-            res = _fly(sc, [adsc], bar, f"testbed estimators / {kind}")["adsc"]
+            res = _fly(testbed.scenario.with_options(estimator=kind), adsc, bar, f"testbed estimators / {kind}")
             enc = encoder_reading(np.radians(res.euler))
             err = wrap_deg(np.asarray(res.euler_hat, float) - enc)
             runs.append(

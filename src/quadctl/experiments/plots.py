@@ -541,14 +541,14 @@ def testbed_estimators(exp: EstimatedExperiment) -> bytes:
         return b""
     fig, axes = plt.subplots(3, 1, figsize=(11, 7), sharex=True)
     for i, ax in enumerate(axes):
-        for r in exp.testbed:
+        for row, r in enumerate(exp.testbed):
             rms = r.errors.rms[i]
             ax.plot(
                 r.t, r.error[:, i], lw=0.8, color=ESTIMATOR_COLORS.get(r.estimator, "black"), label=f"{r.estimator}"
             )
             ax.text(
                 0.995,
-                0.95 - 0.12 * exp.testbed.index(r),
+                0.95 - 0.12 * row,
                 f"{r.estimator}: RMS {rms:.2f}°",
                 transform=ax.transAxes,
                 ha="right",

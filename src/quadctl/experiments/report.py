@@ -332,6 +332,12 @@ def _text_table(head: Sequence[str], rows: Sequence[Sequence[str]]) -> str:
     return "\n".join([line(head), "  ".join("-" * w for w in widths), *(line(r) for r in rows)])
 
 
+def _axis_error_text(first: str, rows: Sequence[dict[str, Any]]) -> str:
+    """Estimate-against-encoder errors as text: the ``first`` column, then RMS and max per axis [deg]."""
+    cells = [[r[first], *(f"{r[f'{m}_{ax}_deg']:.2f}" for m in ("RMS", "max_abs") for ax in AXES)] for r in rows]
+    return _text_table([first, "RMS roll", "pitch", "yaw", "max roll", "pitch", "yaw"], cells)
+
+
 def summary_text(rep: Reproduction) -> str:
     """The tables and the reading as plain text (what ``quadctl reproduce`` prints)."""
     parts = [f"quadctl reproduce: seed {rep.seed}{', quick (shortened runs)' if rep.quick else ''}"]
@@ -416,13 +422,9 @@ def summary_text(rep: Reproduction) -> str:
             "Testbed: IAE per axis [deg s] (encoders vs command), max |roll|, |pitch| [deg]\n"
             + _text_table(["controller", "roll", "pitch", "yaw", "sum", "|roll|max", "|pitch|max"], rows)
         )
-        est = [
-            [r["controller"], *(f"{r[f'{m}_{ax}_deg']:.2f}" for m in ("RMS", "max_abs") for ax in AXES)]
-            for r in rep.testbed.estimation_rows()
-        ]
         parts.append(
             f"Testbed estimation comparison ({rep.testbed.estimator} estimate vs encoders): RMS and max error [deg]\n"
-            + _text_table(["controller", "RMS roll", "pitch", "yaw", "max roll", "pitch", "yaw"], est)
+            + _axis_error_text("controller", rep.testbed.estimation_rows())
         )
     if rep.estimated is not None and rep.estimated.rows:
         rows = [
@@ -440,13 +442,9 @@ def summary_text(rep: Reproduction) -> str:
             + _text_table(["experiment", "controller", "truth-fed", "estimated", "change"], rows)
         )
     if rep.estimated is not None and rep.estimated.testbed:
-        est = [
-            [r["estimator"], *(f"{r[f'{m}_{ax}_deg']:.2f}" for m in ("RMS", "max_abs") for ax in AXES)]
-            for r in rep.estimated.estimator_rows()
-        ]
         parts.append(
             "Testbed estimators (ADSC; estimate vs encoders): RMS and max error [deg]\n"
-            + _text_table(["estimator", "RMS roll", "pitch", "yaw", "max roll", "pitch", "yaw"], est)
+            + _axis_error_text("estimator", rep.estimated.estimator_rows())
         )
     if rep.reading:
         parts.append(_wrap("Reading: " + rep.reading))

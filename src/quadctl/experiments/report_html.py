@@ -416,13 +416,16 @@ def _testbed_html(tb: TestbedExperiment) -> str:
     )
 
 
+def _axis_error_table(first: str, rows: Sequence[Mapping[str, Any]]) -> str:
+    """A table of estimate-against-encoder errors: the ``first`` column, RMS and max per axis [deg], the status."""
+    cells = [
+        [r[first], *(num(r[f"{m}_{ax}_deg"], 2) for m in ("RMS", "max_abs") for ax in AXES), r["status"]] for r in rows
+    ]
+    return _table([first, *(f"{m} {ax} [deg]" for m in ("RMS", "max") for ax in AXES), "status"], cells)
+
+
 def _estimation_html(tb: TestbedExperiment) -> str:
     """The paper's estimation comparison: the estimate the controller read against the encoders, per axis."""
-    rows = [
-        [r["controller"], *(num(r[f"{m}_{ax}_deg"], 2) for m in ("RMS", "max_abs") for ax in AXES), r["status"]]
-        for r in tb.estimation_rows()
-    ]
-    head = ["controller", *(f"{m} {ax} [deg]" for m in ("RMS", "max") for ax in AXES), "status"]
     return (
         "<h3>Estimation comparison</h3>"
         f"<p>The attitude estimate each controller read (estimator <code>{_e(tb.estimator)}</code>), as ZYX Euler "
@@ -435,7 +438,7 @@ def _estimation_html(tb: TestbedExperiment) -> str:
             else ""
         )
         + "</p>"
-        + _table(head, rows)
+        + _axis_error_table("controller", tb.estimation_rows())
         + '<p class="note">File testbed_estimation.csv.</p>'
     )
 
@@ -455,11 +458,6 @@ def _estimated_html(ex: EstimatedExperiment) -> str:
         ]
         for r in ex.table_rows()
     ]
-    est = [
-        [r["estimator"], *(num(r[f"{m}_{ax}_deg"], 2) for m in ("RMS", "max_abs") for ax in AXES), r["status"]]
-        for r in ex.estimator_rows()
-    ]
-    head = ["estimator", *(f"{m} {ax} [deg]" for m in ("RMS", "max") for ax in AXES), "status"]
     return (
         "<h2>4. Estimator in the loop</h2>"
         "<p>The mission and the first Table-4 case flown on their estimated twins (paper-mission-estimated: two "
@@ -474,7 +472,7 @@ def _estimated_html(ex: EstimatedExperiment) -> str:
         + "<h3>Testbed: each attitude estimator against the encoders</h3>"
         "<p>ADSC (testbed gains) on the testbed with each estimator in the loop; RMS and max of "
         "wrap(Θ̂_i − Θ_enc,i) per axis [deg] (the error over time is the figure below).</p>"
-        + _table(head, est)
+        + _axis_error_table("estimator", ex.estimator_rows())
         + '<p class="note">File testbed_estimators.csv.</p>'
         + f'<p class="reading">{_e(" ".join(ex.reading()))}</p>'
     )

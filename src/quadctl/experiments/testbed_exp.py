@@ -110,6 +110,12 @@ class EstimationErrors:
     rms: tuple[float, float, float]  # deg  √(∫ wrap(Θ̂_i − Θ_enc,i)² dt / T)
     max: tuple[float, float, float]  # deg  max |wrap(Θ̂_i − Θ_enc,i)|
 
+    def columns(self) -> dict[str, float]:
+        """The CSV columns ``RMS_<axis>_deg`` then ``max_abs_<axis>_deg`` (axes of :data:`AXES`)."""
+        return {f"RMS_{ax}_deg": self.rms[i] for i, ax in enumerate(AXES)} | {
+            f"max_abs_{ax}_deg": self.max[i] for i, ax in enumerate(AXES)
+        }
+
 
 def estimation_errors(euler_hat: np.ndarray, encoders: np.ndarray, weights: np.ndarray) -> EstimationErrors:
     """:class:`EstimationErrors` of the estimate's Euler angles (N, 3) [deg] against the encoder readings (N, 3)
@@ -168,10 +174,7 @@ class TestbedExperiment:
         """One row per controller: the estimation comparison (``testbed_estimation.csv``)."""
         rows = []
         for e in self.entries:
-            q = self.estimation[e.key]
-            row: dict[str, Any] = {"controller": e.key, "estimator": self.estimator}
-            row |= {f"RMS_{ax}_deg": q.rms[i] for i, ax in enumerate(AXES)}
-            row |= {f"max_abs_{ax}_deg": q.max[i] for i, ax in enumerate(AXES)}
+            row = {"controller": e.key, "estimator": self.estimator, **self.estimation[e.key].columns()}
             rows.append(row | {"status": self.metrics[e.key].status})
         return rows
 

@@ -153,9 +153,14 @@ class Scenario:
     spec: ScenarioSpec
     source: Path | None = None
 
-    def with_options(self, duration: float | None = None, seed: int | None = None) -> Scenario:
-        """A copy with another duration [s] and/or seed, validated and compiled again."""
+    def with_options(
+        self, duration: float | None = None, seed: int | None = None, estimator: str | None = None
+    ) -> Scenario:
+        """A copy with another duration [s], seed and/or ``[estimator] kind`` (its gains reset to that estimator's
+        defaults), validated and compiled again."""
         data = self.spec.model_dump()
+        if estimator is not None:
+            data["estimator"] = {"kind": estimator}
         if duration is not None:
             late = [f"{f} = {t0:g} s" for f, t0 in fault_onsets(self.spec) if t0 >= duration]
             if late:
