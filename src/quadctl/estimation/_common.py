@@ -26,6 +26,7 @@ from quadctl.estimation.base import Measurements
 __all__ = [
     "DEFAULT_MAG_REF",
     "E3",
+    "FixAccel",
     "Held",
     "ImuSamples",
     "body_samples",
@@ -35,6 +36,7 @@ __all__ = [
     "hold",
     "make_gains",
     "mean_over",
+    "track_fix_accel",
     "unit",
 ]
 
@@ -186,6 +188,37 @@ def hold(held: Held, meas: Measurements, imu: ImuSamples) -> tuple[Held, Array, 
         Omega=jnp.where(W_ok, meas.Omega, held.Omega),
     )
     return new, gyro, rejected
+
+
+@pytree_dataclass
+class FixAccel:
+    """The world acceleration â [m/s²] seen by the velocity fix: the difference of successive fixes, low-passed."""
+
+    a: Array  # (3,) m/s²  â, world frame (0 until two fixes have arrived)
+    v_last: Array  # (3,) m/s  the last finite velocity fix
+    t_since: Array  # () s  time since that fix
+    seen: Array  # () bool  a fix has arrived
+
+    @staticmethod
+    def start() -> FixAccel:
+        return FixAccel(a=jnp.zeros(3), v_last=jnp.zeros(3), t_since=jnp.zeros(()), seen=jnp.zeros((), bool))
+
+
+def track_fix_accel(s: FixAccel, v_fix: Array, v_ok: Array, dt: float, tau: Array) -> FixAccel:
+    """One period of :class:`FixAccel`: on a new finite fix v_k after Δt since the last one v_{k−1},
+    â ← â + α ((v_k − v_{k−1})/Δt − â) with α = Δt/(τ + Δt) (a first-order low-pass of time constant τ, which
+    also averages the fix's white velocity noise: σ_â ≈ √2 σ_v/Δt · √(α/(2 − α))); â = 0 with τ = 0 or no fix."""
+    t = s.t_since + dt
+    raw = (v_fix - s.v_last) / t
+    alpha = t / (tau + t)
+    step = v_ok & s.seen & (tau > 0.0)
+    a = jnp.where(step, s.a + alpha * (raw - s.a), s.a)
+    return FixAccel(
+        a=a,
+        v_last=jnp.where(v_ok, v_fix, s.v_last),
+        t_since=jnp.where(v_ok, 0.0, t),
+        seen=s.seen | v_ok,
+    )
 
 
 def guard_finite(new: Any, old: Any) -> tuple[Any, Array]:

@@ -15,9 +15,23 @@ Propagation over dt with ω̂ = ω̃ − b̂ (error dynamics δθ̇ = −ω̂ ×
     Q = [[(σ_v² dt + σ_u² dt³/3) I, −σ_u² dt²/2 I], [−σ_u² dt²/2 I, σ_u² dt I]]       (M&C eq. for Q_k)
     P⁺ = Φ P Φᵀ + Q
 
-Accelerometer update, one per valid IMU: z = a (body), h = g R̂ᵀe3, H = [g (R̂ᵀe3)^, 0], R_a = σ_a² I with
-σ_a² = N_a²/dt + σ_dyn² (N_a the noise density, a sample read as the mean over the period). Skipped (and counted as
-*gated*) when | ‖a‖ − g | > ``accel_gate``: in free fall or an aggressive manoeuvre the specific force is not gravity.
+Accelerometer update, one per valid IMU: z = a (body), h = R̂ᵀ f, H = [(R̂ᵀ f)^, 0], R_a = σ_a² I with σ_a² =
+N_a²/dt + σ_dyn² (N_a the noise density, a sample read as the mean over the period), where f = â + g e3 is the world
+specific force and â the vehicle's acceleration seen by the velocity fix (successive fixes differenced and
+low-passed with time constant ``fix_accel_tau``, off by default, :func:`quadctl.estimation._common.track_fix_accel`;
+â = 0 without a fix, which gives Markley & Crassidis' h = g R̂ᵀe3). Without â a flying vehicle's accelerometer reads
+the thrust direction, not the vertical (a quadrotor's specific force is T/m along its body z plus drag): every
+horizontal acceleration would read as a tilt error of |â|/g, and through the tilt-bias correlations it walks the
+gyro bias and the heading (docs/estimation.md). With â the accelerometer also observes the heading whenever â is
+horizontal, as in a GNSS-aided INS, but â is a low-passed difference of 100 Hz fixes whose error is neither white
+nor small (σ_â ≈ 0.3 m/s² and 0.1 s late): a heading variance that no magnetometer bounds (σ_ψ ~ 1 rad) took that
+noise for heading information, 19° of heading in the first 2 s of the mission. The gain is therefore projected off
+the world vertical, K_θ ← (I − n nᵀ) K_θ, K_b ← (I − n nᵀ) K_b with n = R̂ᵀe3 (the complement of the magnetometer's
+projection below): the accelerometer corrects the tilt and the bias about horizontal axes, never the heading, as the
+tilt/heading-decoupled filters flown on multirotors do (PX4's attitude estimator, Mahony et al.'s explicit filter
+with a magnetometer); the Joseph form keeps P consistent with that sub-optimal gain. Skipped (and counted as
+*gated*) when | ‖a‖ − ‖f‖ | > ``accel_gate``: in free fall or an aggressive manoeuvre the specific force is not what
+the model predicts.
 
 Magnetometer update, yaw only, one per valid IMU: the measured field rotated to the world by R̂ and ``mag_ref`` are
 both projected on the horizontal plane; the residual is the angle z = ∠(h_meas → h_ref) about e3 [rad], with
@@ -43,6 +57,7 @@ lost 14° of heading in 2 s on a static vehicle (docs/estimation.md; the test
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import ClassVar
 
@@ -56,6 +71,7 @@ from quadctl.controllers.gains import gain
 from quadctl.estimation._common import (
     DEFAULT_MAG_REF,
     E3,
+    FixAccel,
     Held,
     ImuSamples,
     body_samples,
@@ -64,6 +80,7 @@ from quadctl.estimation._common import (
     guard_finite,
     hold,
     make_gains,
+    track_fix_accel,
     unit,
 )
 from quadctl.estimation.base import Measurements
@@ -86,7 +103,8 @@ class MEKFGains:
     bias_walk: Array = gain("rad/s²/√Hz", closed(0.0, 1.0), tunable=True)  # () σ_u, gyro bias random walk
     accel_density: Array = gain("m/s²/√Hz", closed(1e-9, 10.0))  # () N_a, accelerometer white noise
     accel_dyn: Array = gain("m/s²", closed(0.0, 100.0), tunable=True)  # () σ_dyn, unmodelled acceleration per axis
-    accel_gate: Array = gain("m/s²", closed(0.0, 100.0))  # () skip an accelerometer when | ‖a‖ − g | exceeds this
+    accel_gate: Array = gain("m/s²", closed(0.0, 100.0))  # () skip an accelerometer when | ‖a‖ − ‖f‖ | exceeds this
+    fix_accel_tau: Array = gain("s", closed(0.0, 10.0), tunable=True)  # () low-pass of â from the fix; 0: â = 0
     mag_sigma: Array = gain("µT", closed(1e-6, 1e3), tunable=True)  # () σ_m, magnetometer noise per axis and sample
     mag_gate: Array = gain("µT", closed(0.0, 1e4))  # () skip a magnetometer when | ‖m‖ − ‖mag_ref‖ | exceeds this
     mag_ref: Array = gain("µT", closed(1e-3, 1e4), norm=True)  # (3,) world magnetic field (x east, y north, z up)
@@ -96,9 +114,14 @@ class MEKFGains:
 
     @staticmethod
     def default() -> MEKFGains:
-        """Noise densities of the BMI088; σ_u = 1e-4 rad/s²/√Hz lets the bias wander ~0.006 °/s in 10 s (a margin
-        above the BMI088's 2 °/h bias instability); σ_dyn = 0.1 m/s² covers vibration and the manoeuvre
-        accelerations the gate lets through; the magnetometer noise is a BMM150-class 0.5 µT."""
+        """Noise densities of the BMI088; σ_u = 1e-4 rad/s²/√Hz lets the bias wander ~0.006 °/s in 10 s (a margin above
+        the BMI088's 2 °/h bias instability); σ_dyn = 0.1 m/s² covers vibration and the manoeuvre accelerations the gate
+        lets through; the magnetometer noise is a BMM150-class 0.5 µT. The fix's acceleration is off (τ_â = 0, â = 0:
+        Markley & Crassidis' model, right for a vehicle at rest or on a gimbal): â lags the vehicle by τ_â, and after a
+        shove larger than the gate the late â reads as a tilt (1.9° with τ_â = 0.1 s in
+        ``test_bounded_error_and_recovery[mekf-saturation]``, 0.08° without). A flying scenario turns it on (``paper-
+        mission-estimated``: τ_â = 0.1 s, which averages a motion-capture fix's 1 cm/s velocity noise at 100 Hz to σ_â ≈
+        0.3 m/s², and σ_dyn = 3 m/s² for that, the rotor vibration and the lever arms)."""
         return MEKFGains(
             **gain_arrays(
                 gyro_density=BMI088_GYRO_DENSITY,
@@ -106,6 +129,7 @@ class MEKFGains:
                 accel_density=BMI088_ACCEL_DENSITY,
                 accel_dyn=0.1,
                 accel_gate=1.0,
+                fix_accel_tau=0.0,
                 mag_sigma=0.5,
                 mag_gate=10.0,
                 mag_ref=DEFAULT_MAG_REF,
@@ -124,6 +148,7 @@ class MEKFState:
     b: Array  # (3,) rad/s  b̂, gyro bias (body frame)
     P: Array  # (6, 6)  covariance of (δθ [rad], Δb [rad/s])
     held: Held
+    fa: FixAccel  # the vehicle's acceleration â seen by the fix
     rejected: Array  # () int  non-finite samples skipped (and updates dropped for a non-finite result)
     gated: Array  # () int  finite samples skipped by the accelerometer or magnetometer gate
 
@@ -165,17 +190,26 @@ def _apply(R: Array, b: Array, P: Array, dx: Array, P_new: Array, use: Array) ->
     return R_new, b + jnp.where(use, dx[3:], 0.0), jnp.where(use, 0.5 * (P_new + P_new.T), P)
 
 
-def _accel_update(R: Array, b: Array, P: Array, a: Array, ok: Array, gains: MEKFGains, dt: float) -> tuple:
-    """One accelerometer update (module docstring); returns (R̂, b̂, P, gated)."""
-    v_hat = R.T @ E3
+def _vertical(R: Array) -> Array:
+    """n nᵀ with n = R̂ᵀe3, the world vertical in the body frame: the projector on the heading axis."""
+    n = R.T @ E3
+    return jnp.outer(n, n)
+
+
+def _accel_update(R: Array, b: Array, P: Array, a: Array, ok: Array, f: Array, gains: MEKFGains, dt: float) -> tuple:
+    """One accelerometer update against the world specific force ``f`` (module docstring); returns
+    (R̂, b̂, P, gated)."""
+    h = R.T @ f
     _, a_norm = unit(a)
-    gated = ok & (jnp.abs(a_norm - gains.g) > gains.accel_gate)
+    gated = ok & (jnp.abs(a_norm - unit(f)[1]) > gains.accel_gate)
     use = ok & ~gated
-    H = jnp.concatenate([gains.g * so3.hat(v_hat), jnp.zeros((3, 3))], axis=1)
+    H = jnp.concatenate([so3.hat(h), jnp.zeros((3, 3))], axis=1)
     Rn = (gains.accel_density**2 / dt + gains.accel_dyn**2) * jnp.eye(3)
     S = H @ P @ H.T + Rn
     K = P @ H.T @ model.inv3(S)  # P Hᵀ S⁻¹
-    dx = K @ (a - gains.g * v_hat)
+    T = jnp.eye(3) - _vertical(R)
+    K = jnp.concatenate([T @ K[:3], T @ K[3:]])  # tilt only: attitude and bias corrected off the world vertical
+    dx = K @ (a - h)
     return (*_apply(R, b, P, dx, joseph_update(P, K, H, Rn), use), gated)
 
 
@@ -194,20 +228,23 @@ def _mag_update(R: Array, b: Array, P: Array, m: Array, ok: Array, gains: MEKFGa
     Rn = (gains.mag_sigma / jnp.maximum(h_norm, 1e-9)) ** 2 * jnp.ones((1, 1))
     S = H @ P @ H.T + Rn
     K = (P @ H.T) / S
-    n = R.T @ E3
-    N = jnp.outer(n, n)
+    N = _vertical(R)
     K = jnp.concatenate([N @ K[:3], N @ K[3:]])  # yaw only: attitude and bias corrected along the world vertical
     dx = K[:, 0] * z
     return (*_apply(R, b, P, dx, joseph_update(P, K, H, Rn), use), gated)
 
 
-def mekf_correct(R: Array, b: Array, P: Array, imu: ImuSamples, gains: MEKFGains, dt: float) -> tuple:
-    """Every valid IMU's accelerometer, then every valid magnetometer, each followed by its reset (a scan over the
-    IMUs: one traced update, not one per IMU). Returns (R̂, b̂, P, number gated)."""
+def mekf_correct(
+    R: Array, b: Array, P: Array, imu: ImuSamples, gains: MEKFGains, dt: float, a_hat: Array | None = None
+) -> tuple:
+    """Every valid IMU's accelerometer (against f = â + g e3; â = ``a_hat``, zero when None), then every valid
+    magnetometer, each followed by its reset (a scan over the IMUs: one traced update, not one per IMU). Returns
+    (R̂, b̂, P, number gated)."""
+    f = gains.g * E3 + (0.0 if a_hat is None else a_hat)
 
     def accel(c: tuple, s: tuple) -> tuple:
         R, b, P, n = c
-        R, b, P, gi = _accel_update(R, b, P, s[0], s[1], gains, dt)
+        R, b, P, gi = _accel_update(R, b, P, s[0], s[1], f, gains, dt)
         return (R, b, P, n + gi), None
 
     def mag(c: tuple, s: tuple) -> tuple:
@@ -241,19 +278,26 @@ class MEKF:
         P0 = jnp.diag(jnp.concatenate([jnp.full(3, g.sigma_att0**2), jnp.full(3, g.sigma_bias0**2)]))
         zero = jnp.zeros((), int)
         return MEKFState(
-            R=jnp.asarray(x0.R, float), b=jnp.zeros(3), P=P0, held=Held.start(x0), rejected=zero, gated=zero
+            R=jnp.asarray(x0.R, float),
+            b=jnp.zeros(3),
+            P=P0,
+            held=Held.start(x0),
+            fa=FixAccel.start(),
+            rejected=zero,
+            gated=zero,
         )
 
     def update(self, est: MEKFState, meas: Measurements, dt: float) -> tuple[State, MEKFState]:
         imu = body_samples(meas)
         held, gyro, rejected = hold(est.held, meas, imu)
         n_gyro = jnp.sum(imu.imu_ok)
+        v_ok = jnp.asarray(meas.fix_valid, bool) & jnp.all(jnp.isfinite(meas.v_fix))
+        fa = track_fix_accel(est.fa, meas.v_fix, v_ok, dt, self.gains.fix_accel_tau)
         R, P = mekf_propagate(est.R, est.b, est.P, gyro, n_gyro.astype(float), self.gains, dt)
-        R, b, P, gated = mekf_correct(R, est.b, P, imu, self.gains, dt)
-        new = MEKFState(
-            R=R, b=b, P=P, held=held, rejected=est.rejected + imu.rejected + rejected, gated=est.gated + gated
-        )
+        R, b, P, gated = mekf_correct(R, est.b, P, imu, self.gains, dt, fa.a)
+        rejected = est.rejected + imu.rejected + rejected
+        new = MEKFState(R=R, b=b, P=P, held=held, fa=fa, rejected=rejected, gated=est.gated + gated)
         new, dropped = guard_finite(new, est)
-        new = MEKFState(R=new.R, b=new.b, P=new.P, held=new.held, rejected=new.rejected + dropped, gated=new.gated)
+        new = dataclasses.replace(new, rejected=new.rejected + dropped)
         x_hat = State(p=new.held.p, v=new.held.v, R=new.R, omega=new.held.gyro - new.b, Omega=new.held.Omega)
         return x_hat, new

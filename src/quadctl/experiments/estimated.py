@@ -2,8 +2,8 @@
 compared on the encoders.
 
 * **Mission** (``paper-mission-estimated``: two BMI088-class IMUs off the CoM, a motion-capture fix, rotor
-  vibration, the complementary filter) against ``paper-mission`` (the controller reads the true state): whole-
-  flight RMS ‖e_p‖ [m] of each controller of :data:`ESTIMATED_KEYS` in both, and what it loses.
+  vibration, the MEKF with the fix's acceleration) against ``paper-mission`` (the controller reads the true
+  state): whole-flight RMS ‖e_p‖ [m] of each controller of :data:`ESTIMATED_KEYS` in both, and what it loses.
 * **Table 4** (``paper-table4-estimated``: one BMI088-class IMU, the MEKF, no magnetometer) against
   ``paper-table4``: IAE_geo [deg s] of the same controllers.
 * **Testbed estimators**: ADSC (testbed gains) on ``paper-testbed`` with each attitude estimator of

@@ -461,7 +461,7 @@ def _estimated_html(ex: EstimatedExperiment) -> str:
     return (
         "<h2>4. Estimator in the loop</h2>"
         "<p>The mission and the first Table-4 case flown on their estimated twins (paper-mission-estimated: two "
-        "BMI088-class IMUs, motion capture, rotor vibration, the complementary filter; paper-table4-estimated: one "
+        "BMI088-class IMUs, motion capture, rotor vibration, the MEKF; paper-table4-estimated: one "
         "BMI088-class IMU, the MEKF; both without magnetometer), beside the same controller reading the true state "
         "(the numbers of sections 1 and 2). Same vehicle, disturbances and reference: the difference is what the "
         "estimate costs.</p>"
