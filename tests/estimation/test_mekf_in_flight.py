@@ -43,7 +43,7 @@ def flight(tau: float) -> tuple[np.ndarray, np.ndarray]:
 def test_the_fix_acceleration_keeps_tilt_and_heading_in_flight() -> None:
     """With â from the fix (noise-free here, every period: τ = 0.02 s) the tilt error over 30 s of 2 m/s² manoeuvres
     is 0.38° RMS (1.26° max, where the acceleration turns fastest and â lags) and the heading stays within 1.05°;
-    with Markley & Crassidis' g e3 model (τ = 0) the same flight reads the accelerations as ≈ 13° of tilt RMS."""
+    with Markley & Crassidis' g e3 model (τ = 0) the same flight reads the accelerations as ≈ 14° of tilt RMS."""
     settled = slice(100, None)  # after the first second
     tilt, yaw = flight(0.02)
     rms = lambda x: float(np.sqrt(np.mean(x[settled] ** 2)))  # noqa: E731
