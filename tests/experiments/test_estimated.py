@@ -48,12 +48,13 @@ def test_every_experiment_has_its_estimated_twin(quick_report: Reproduction) -> 
     for exp in ("mission", "table4"):
         rows = [r for r in ex.rows if r.experiment == exp]
         assert sorted(r.controller for r in rows) == sorted(ESTIMATED_KEYS)  # in the experiment's order
-        want = {"mission": "complementary", "table4": "mekf"}[exp]  # docs/estimation.md: the MEKF in flight
-        assert all(r.estimator == want and r.truth_fed > 0.0 and r.estimated > 0.0 for r in rows)
+        assert all(r.estimator == "mekf" for r in rows)  # docs/estimation.md: the MEKF in flight
+        assert all(r.truth_fed > 0.0 and r.estimated > 0.0 for r in rows)
         # every controller completes with the estimator in the loop (issue 14)
         assert all(r.status == "COMPLETED" for r in rows), rows
-    # the mission's estimate costs every controller position accuracy (it is not the truth)
-    assert all(r.estimated > r.truth_fed for r in ex.rows if r.experiment == "mission")
+    # the twins fly on the estimate, not on the truth-fed runs' white-noise state model: every number differs (the
+    # MEKF's estimate can be better than that model: ADSC 0.054 against 0.056 m on the full mission)
+    assert all(r.estimated != r.truth_fed for r in ex.rows)
 
 
 def test_each_testbed_estimator_meets_the_target(quick_report: Reproduction) -> None:
