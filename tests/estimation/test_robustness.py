@@ -67,11 +67,9 @@ def errors(name, st):
 #: Allowed (max tilt error, max yaw error) [°] over the run, from the measured values with a margin. Without a
 #: gate Madgwick's filter (as published) takes the free fall and the shove in; a disturbed field turns every
 #: heading by up to its 39° (the MEKF overshoots to ≈ 45° while its vertical gyro bias follows the false heading)
-#: and tilts only Madgwick's estimate (its field objective has a vertical part). The MEKF's largest free-fall yaw
-#: error (1.1°) is its second sample, before the event: P0 = 1 rad² on every axis, and its accelerometer gain is
-#: tilt-only, so the heading waits for the magnetometer.
+#: and tilts only Madgwick's estimate (its field objective has a vertical part).
 BOUNDS = {
-    "free_fall": {"complementary": (2, 2), "madgwick": (3, 2), "mekf": (0.5, 1.5), "position-ekf": (0.5, 1.5)},
+    "free_fall": {"complementary": (2, 2), "madgwick": (3, 2), "mekf": (0.5, 1), "position-ekf": (0.5, 1)},
     "saturation": {"complementary": (1, 1), "madgwick": (5, 2), "mekf": (0.5, 1.5), "position-ekf": (0.5, 1.5)},
     "magnetic_disturbance": {
         "complementary": (1, 45),
@@ -120,6 +118,6 @@ def test_non_finite_samples_are_skipped_and_counted(name):
     counted = int(att.rejected[-1]) + (int(ss.rejected[-1]) if name == "position-ekf" else 0)
     fix_rejects = 3  # the held p (attitude filters) and the position filter both count the NaN fixes
     assert counted == n_bad + fix_rejects * (2 if name == "position-ekf" else 1)
-    assert tilt.max() < 1.0 and yaw.max() < 1.5  # the MEKF's yaw: 1.06° in its first 0.05 s (see BOUNDS)
+    assert tilt.max() < 1.0 and yaw.max() < 1.0
     if name == "position-ekf":
         assert np.abs(np.asarray(xs.p) - st.p[1:]).max() < 0.05

@@ -121,13 +121,20 @@ def test_csv_tables(quick_report: Reproduction) -> None:
 
 @pytest.mark.slow
 def test_deterministic(tmp_path: Path, tmp_path_factory: pytest.TempPathFactory) -> None:
-    """A second quick run with the same seed, in another process (another pytest-xdist worker, while the shared one
-    runs), writes byte-identical tables and report."""
-    again = reproduce(tmp_path, seed=QUICK_SEED, quick=True, progress=False)
+    """Table 4 (paper-style, fair, tuned and its estimated twin) run again with the same seed, in another process
+    (another pytest-xdist worker, while the shared quick reproduction runs), writes byte-identical tables and
+    figures. One experiment, not the whole reproduction a second time: every experiment runs through the same
+    ``simulate`` and writers, and the second run was 190 s of the suite's time on 2 cores."""
+    again = reproduce(tmp_path, seed=QUICK_SEED, only="table4", quick=True, progress=False)
     first = quick_report_dir(tmp_path_factory)
     assert first != tmp_path and again.completed
-    for name in [*TABLES, "report.html"]:  # the report holds the reading and the figures
+    names = sorted(n for n in os.listdir(tmp_path) if n.startswith("table4_"))
+    assert len(names) == 6  # four tables, two figures
+    for name in names:
         assert (tmp_path / name).read_bytes() == (first / name).read_bytes(), name
+    # the estimated twin's rows of Table 4 (the shared file also has the mission's)
+    rows = lambda d: [r for r in (d / "estimated_loop.csv").read_text().splitlines()[1:] if r.startswith("table4")]  # noqa: E731
+    assert rows(tmp_path) and rows(tmp_path) == rows(first)
 
 
 @pytest.mark.slow

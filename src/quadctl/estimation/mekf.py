@@ -25,13 +25,18 @@ horizontal acceleration would read as a tilt error of |â|/g, and through the ti
 gyro bias and the heading (docs/estimation.md). With â the accelerometer also observes the heading whenever â is
 horizontal, as in a GNSS-aided INS, but â is a low-passed difference of 100 Hz fixes whose error is neither white
 nor small (σ_â ≈ 0.3 m/s² and 0.1 s late): a heading variance that no magnetometer bounds (σ_ψ ~ 1 rad) took that
-noise for heading information, 19° of heading in the first 2 s of the mission. The gain is therefore projected off
-the world vertical, K_θ ← (I − n nᵀ) K_θ, K_b ← (I − n nᵀ) K_b with n = R̂ᵀe3 (the complement of the magnetometer's
-projection below): the accelerometer corrects the tilt and the bias about horizontal axes, never the heading, as the
-tilt/heading-decoupled filters flown on multirotors do (PX4's attitude estimator, Mahony et al.'s explicit filter
-with a magnetometer); the Joseph form keeps P consistent with that sub-optimal gain. Skipped (and counted as
-*gated*) when | ‖a‖ − ‖f‖ | > ``accel_gate``: in free fall or an aggressive manoeuvre the specific force is not what
-the model predicts.
+noise for heading information, 19° of heading in the first 2 s of the mission. With â in use (``aided``) the gain is
+therefore projected off the world vertical, K_θ ← (I − n nᵀ) K_θ, K_b ← (I − n nᵀ) K_b with n = R̂ᵀe3 (the
+complement of the magnetometer's projection below): the accelerometer corrects the tilt and the bias about
+horizontal axes, never the heading, as the tilt/heading-decoupled filters flown on multirotors do (PX4's attitude
+estimator, Mahony et al.'s explicit filter with a magnetometer); without the bias part the heading still drifted
+2–4° RMS on the mission (0.1–0.6° with it), â's error reaching the vertical gyro bias. Without â (the default) the
+gain is Markley & Crassidis' whole: the accelerometer model is then exact up to white noise and the
+tilt-heading-bias correlations it uses are real (a vehicle turned to 60° on the gimbal observes its body-z bias
+through the tilt it causes: the Table-4 twin's heading is 0.10° RMS off with the whole gain, 1.76° with the
+projected one). The Joseph form keeps P consistent with the projected gain. Skipped (and counted as *gated*) when |
+‖a‖ − ‖f‖ | > ``accel_gate``: in free fall or an aggressive manoeuvre the specific force is not what the model
+predicts.
 
 Magnetometer update, yaw only, one per valid IMU: the measured field rotated to the world by R̂ and ``mag_ref`` are
 both projected on the horizontal plane; the residual is the angle z = ∠(h_meas → h_ref) about e3 [rad], with
@@ -196,9 +201,11 @@ def _vertical(R: Array) -> Array:
     return jnp.outer(n, n)
 
 
-def _accel_update(R: Array, b: Array, P: Array, a: Array, ok: Array, f: Array, gains: MEKFGains, dt: float) -> tuple:
-    """One accelerometer update against the world specific force ``f`` (module docstring); returns
-    (R̂, b̂, P, gated)."""
+def _accel_update(
+    R: Array, b: Array, P: Array, a: Array, ok: Array, f: Array, aided: Array, gains: MEKFGains, dt: float
+) -> tuple:
+    """One accelerometer update against the world specific force ``f`` (``aided``: f includes the fix's â; module
+    docstring); returns (R̂, b̂, P, gated)."""
     h = R.T @ f
     _, a_norm = unit(a)
     gated = ok & (jnp.abs(a_norm - unit(f)[1]) > gains.accel_gate)
@@ -207,8 +214,8 @@ def _accel_update(R: Array, b: Array, P: Array, a: Array, ok: Array, f: Array, g
     Rn = (gains.accel_density**2 / dt + gains.accel_dyn**2) * jnp.eye(3)
     S = H @ P @ H.T + Rn
     K = P @ H.T @ model.inv3(S)  # P Hᵀ S⁻¹
-    T = jnp.eye(3) - _vertical(R)
-    K = jnp.concatenate([T @ K[:3], T @ K[3:]])  # tilt only: attitude and bias corrected off the world vertical
+    T = jnp.eye(3) - jnp.where(aided, 1.0, 0.0) * _vertical(R)
+    K = jnp.concatenate([T @ K[:3], T @ K[3:]])  # aided by the fix's â: tilt only, attitude and bias
     dx = K @ (a - h)
     return (*_apply(R, b, P, dx, joseph_update(P, K, H, Rn), use), gated)
 
@@ -235,16 +242,25 @@ def _mag_update(R: Array, b: Array, P: Array, m: Array, ok: Array, gains: MEKFGa
 
 
 def mekf_correct(
-    R: Array, b: Array, P: Array, imu: ImuSamples, gains: MEKFGains, dt: float, a_hat: Array | None = None
+    R: Array,
+    b: Array,
+    P: Array,
+    imu: ImuSamples,
+    gains: MEKFGains,
+    dt: float,
+    a_hat: Array | None = None,
+    aided: Array | bool = False,
 ) -> tuple:
-    """Every valid IMU's accelerometer (against f = â + g e3; â = ``a_hat``, zero when None), then every valid
+    """Every valid IMU's accelerometer (against f = â + g e3; â = ``a_hat``, zero when None; ``aided``: â is the
+    fix's, the bias gain is then tilt-only too), then every valid
     magnetometer, each followed by its reset (a scan over the IMUs: one traced update, not one per IMU). Returns
     (R̂, b̂, P, number gated)."""
     f = gains.g * E3 + (0.0 if a_hat is None else a_hat)
+    aided = jnp.asarray(aided, bool)
 
     def accel(c: tuple, s: tuple) -> tuple:
         R, b, P, n = c
-        R, b, P, gi = _accel_update(R, b, P, s[0], s[1], f, gains, dt)
+        R, b, P, gi = _accel_update(R, b, P, s[0], s[1], f, aided, gains, dt)
         return (R, b, P, n + gi), None
 
     def mag(c: tuple, s: tuple) -> tuple:
@@ -294,7 +310,8 @@ class MEKF:
         v_ok = jnp.asarray(meas.fix_valid, bool) & jnp.all(jnp.isfinite(meas.v_fix))
         fa = track_fix_accel(est.fa, meas.v_fix, v_ok, dt, self.gains.fix_accel_tau)
         R, P = mekf_propagate(est.R, est.b, est.P, gyro, n_gyro.astype(float), self.gains, dt)
-        R, b, P, gated = mekf_correct(R, est.b, P, imu, self.gains, dt, fa.a)
+        aided = fa.seen & (self.gains.fix_accel_tau > 0.0)
+        R, b, P, gated = mekf_correct(R, est.b, P, imu, self.gains, dt, fa.a, aided)
         rejected = est.rejected + imu.rejected + rejected
         new = MEKFState(R=R, b=b, P=P, held=held, fa=fa, rejected=rejected, gated=est.gated + gated)
         new, dropped = guard_finite(new, est)
