@@ -168,3 +168,19 @@ def test_gains_files_are_the_default_gains_of_the_noisy_check_too(quick_report: 
     assert flown.metrics()["total"]["pos.norm.rms"] == tm.rms("pid", False, noisy=True)
     assert tm.rms("pid", False, noisy=True) != quick_report.tuned_mission.rms("pid", False, noisy=True)
     assert tm.rms("lee", False, noisy=True) == quick_report.tuned_mission.rms("lee", False, noisy=True)
+
+
+def test_a_run_that_did_not_complete_is_named_in_the_reading(quick_report: Reproduction) -> None:
+    """A default-gain run of the noisy check that crashed (INDI's does on the full mission) is named, and its RMS
+    is marked as over the flight until the crash."""
+    tm = quick_report.tuned_mission
+    tr = tm.noisy.traces["indi"]
+    crashed = dataclasses.replace(
+        tm.noisy, traces={**tm.noisy.traces, "indi": dataclasses.replace(tr, status="CRASHED")}
+    )
+    bad = dataclasses.replace(tm, noisy=crashed)
+    reading = bad.reading()
+    when = f"crashed at t = {tr.t[-1]:.1f} s"
+    assert f"Not completed with the default gains: INDI ({when}, with noise)." in reading
+    assert f"{tm.rms('indi', False, noisy=True):.3f} m (until it {when}) (INDI)" in reading
+    assert not bad.completed and "until it" not in tm.reading()

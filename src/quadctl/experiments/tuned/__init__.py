@@ -599,6 +599,20 @@ class TunedMission(_EqualBudget):
         traces = self.tuned.traces if tuned or controller not in self.base.traces else self.base.traces
         return traces[key].status
 
+    def _ended(self, controller: str, tuned: bool, noisy: bool) -> str:
+        """How a run that did not complete ended, e.g. ``"crashed at t = 12.3 s"`` (its status, lower case)."""
+        traces = self.noisy.traces if noisy else (self.tuned.traces if tuned else self.base.traces)
+        tr = traces.get(f"{controller}{TUNED_SUFFIX}" if tuned else controller)
+        status = self.status(controller, tuned, noisy).lower()
+        return f"{status} at t = {tr.t[-1]:.1f} s" if tr is not None and tr.t.size else status
+
+    def _until(self, controller: str, tuned: bool) -> str:
+        """`` (until it crashed at t = …)`` after a noisy-check RMS whose run did not complete, else empty: that RMS
+        is over the flight up to the end of the run."""
+        if self.status(controller, tuned, noisy=True) == "COMPLETED":
+            return ""
+        return f" (until it {self._ended(controller, tuned, noisy=True)})"
+
     def rms(self, controller: str, tuned: bool, phase: str = "total", noisy: bool = False) -> float:
         """RMS ‖e_p‖ [m] over ``phase`` (default the whole flight), on the mission or on the noisy check."""
         return self.metrics(controller, tuned, noisy)[phase][MISSION_METRIC]
@@ -626,6 +640,7 @@ class TunedMission(_EqualBudget):
                         "noisy_ep_rms_default_m": self.rms(k, False, phase, noisy=True),
                         "noisy_ep_rms_tuned_m": self.rms(k, True, phase, noisy=True),
                         "noisy_status_tuned": self.status(k, True, noisy=True),
+                        "noisy_status_default": self.status(k, False, noisy=True),
                         "held_out_default_cost": float(meta.get("held_out_default_cost", math.nan)),
                         "held_out_tuned_cost": float(meta.get("held_out_cost", math.nan)),
                     }
@@ -655,14 +670,15 @@ class TunedMission(_EqualBudget):
             + ", ".join(f"{100 * (self.rms(k, True) / self.rms(k, False) - 1):+.1f} % ({_name(k)})" for k in ctrls)
             + "."
         )
-        failed = [
-            f"{_name(k)} ({self.status(k, True, n)}{', with noise' if n else ''})"
-            for n in (False, True)
-            for k in ctrls
-            if self.status(k, True, n) != "COMPLETED"
-        ]
-        if failed:
-            s.append("Not completed with the tuned gains: " + ", ".join(failed) + ".")
+        for t, gains in ((True, "tuned"), (False, "default")):
+            failed = [
+                f"{_name(k)} ({self._ended(k, t, n)}{', with noise' if n else ''})"
+                for n in (False, True)
+                for k in ctrls
+                if self.status(k, t, n) != "COMPLETED"
+            ]
+            if failed:
+                s.append(f"Not completed with the {gains} gains: " + ", ".join(failed) + ".")
         n = NOISE_CHECK
         noisy = sorted(ctrls, key=lambda k: self.rms(k, True, noisy=True))
         s.append(
@@ -671,7 +687,8 @@ class TunedMission(_EqualBudget):
             f"the lowest RMS ‖e_p‖ after tuning is {_name(noisy[0])}'s, {self.rms(noisy[0], True, noisy=True):.3f} m; "
             "tuned against default gains there: "
             + ", ".join(
-                f"{self.rms(k, True, noisy=True):.3f} against {self.rms(k, False, noisy=True):.3f} m ({_name(k)})"
+                f"{self.rms(k, True, noisy=True):.3f}{self._until(k, True)} against "
+                f"{self.rms(k, False, noisy=True):.3f} m{self._until(k, False)} ({_name(k)})"
                 for k in ctrls
             )
             + "."
