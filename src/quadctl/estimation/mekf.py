@@ -34,9 +34,9 @@ estimator, Mahony et al.'s explicit filter with a magnetometer); without the bia
 gain is Markley & Crassidis' whole: the accelerometer model is then exact up to white noise and the
 tilt-heading-bias correlations it uses are real (a vehicle turned to 60° on the gimbal observes its body-z bias
 through the tilt it causes: the Table-4 twin's heading is 0.10° RMS off with the whole gain, 1.76° with the
-projected one). The Joseph form keeps P consistent with the projected gain. Skipped (and counted as *gated*) when |
-‖a‖ − ‖f‖ | > ``accel_gate``: in free fall or an aggressive manoeuvre the specific force is not what the model
-predicts.
+projected one). The Joseph form keeps P consistent with the projected gain. Skipped (and counted as *gated*)
+when | ‖a‖ − ‖f‖ | > ``accel_gate``: in free fall or an aggressive manoeuvre the specific force is not what the
+model predicts.
 
 Magnetometer update, yaw only, one per valid IMU: the measured field rotated to the world by R̂ and ``mag_ref`` are
 both projected on the horizontal plane; the residual is the angle z = ∠(h_meas → h_ref) about e3 [rad], with
@@ -124,9 +124,9 @@ class MEKFGains:
         lets through; the magnetometer noise is a BMM150-class 0.5 µT. The fix's acceleration is off (τ_â = 0, â = 0:
         Markley & Crassidis' model, right for a vehicle at rest or on a gimbal): â lags the vehicle by τ_â, and after a
         shove larger than the gate the late â reads as a tilt (1.9° with τ_â = 0.1 s in
-        ``test_bounded_error_and_recovery[mekf-saturation]``, 0.08° without). A flying scenario turns it on (``paper-
-        mission-estimated``: τ_â = 0.1 s, which averages a motion-capture fix's 1 cm/s velocity noise at 100 Hz to σ_â ≈
-        0.3 m/s², and σ_dyn = 3 m/s² for that, the rotor vibration and the lever arms)."""
+        ``test_bounded_error_and_recovery[mekf-saturation]``, 0.08° without). A flying scenario turns it on
+        (``paper-mission-estimated``: τ_â = 0.1 s, which averages a motion-capture fix's 1 cm/s velocity noise at
+        100 Hz to σ_â ≈ 0.3 m/s², and σ_dyn = 3 m/s² for that, the rotor vibration and the lever arms)."""
         return MEKFGains(
             **gain_arrays(
                 gyro_density=BMI088_GYRO_DENSITY,
@@ -252,9 +252,8 @@ def mekf_correct(
     aided: Array | bool = False,
 ) -> tuple:
     """Every valid IMU's accelerometer (against f = â + g e3; â = ``a_hat``, zero when None; ``aided``: â is the
-    fix's, the bias gain is then tilt-only too), then every valid
-    magnetometer, each followed by its reset (a scan over the IMUs: one traced update, not one per IMU). Returns
-    (R̂, b̂, P, number gated)."""
+    fix's, and the gain is then tilt-only), then every valid magnetometer, each followed by its reset (a scan over
+    the IMUs: one traced update, not one per IMU). Returns (R̂, b̂, P, number gated)."""
     f = gains.g * E3 + (0.0 if a_hat is None else a_hat)
     aided = jnp.asarray(aided, bool)
 
