@@ -40,6 +40,16 @@ def test_with_options_changes_only_the_estimator() -> None:
         other = sc.with_options(estimator="complementary")
     assert sc.plant.estimator.name == "mekf" and other.plant.estimator.name == "complementary"
     assert other.name == sc.name and other.duration == sc.duration and other.plant.suite is not None
+    # the scenario's own kind keeps its gains; another kind starts from its defaults
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        twin = load_scenario("paper-mission-estimated")
+    same, back = (
+        twin.with_options(estimator="mekf"),
+        twin.with_options(estimator="madgwick").with_options(estimator="mekf"),
+    )
+    assert float(twin.plant.estimator.gains.accel_dyn) == float(same.plant.estimator.gains.accel_dyn) == 3.0
+    assert float(back.plant.estimator.gains.accel_dyn) == 0.1
 
 
 def test_every_experiment_has_its_estimated_twin(quick_report: Reproduction) -> None:

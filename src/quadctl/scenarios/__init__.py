@@ -156,10 +156,11 @@ class Scenario:
     def with_options(
         self, duration: float | None = None, seed: int | None = None, estimator: str | None = None
     ) -> Scenario:
-        """A copy with another duration [s], seed and/or ``[estimator] kind`` (its gains reset to that estimator's
-        defaults), validated and compiled again."""
+        """A copy with another duration [s], seed and/or ``[estimator] kind``, validated and compiled again. Another
+        kind starts from that estimator's default gains (the scenario's belong to its own kind); the scenario's own
+        kind keeps its gains (as a campaign's ``[sensing] estimator`` choice does)."""
         data = self.spec.model_dump()
-        if estimator is not None:
+        if estimator is not None and estimator != data["estimator"]["kind"]:
             data["estimator"] = {"kind": estimator}
         if duration is not None:
             late = [f"{f} = {t0:g} s" for f, t0 in fault_onsets(self.spec) if t0 >= duration]
