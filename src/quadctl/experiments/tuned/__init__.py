@@ -35,7 +35,7 @@ from typing import Any
 
 from quadctl.controllers.gains_file import GainsFile, read_gains, write_gains
 from quadctl.errors import ConfigError
-from quadctl.experiments.common import Entry, RunBar, apply_gains
+from quadctl.experiments.common import Entry, RunBar, Trace, apply_gains
 from quadctl.experiments.mission import MissionExperiment, run_mission
 from quadctl.experiments.table4 import Table4Experiment, run_table4
 
@@ -592,19 +592,22 @@ class TunedMission(_EqualBudget):
             return self.tuned.metrics[key]
         return self.base.metrics.get(controller) or self.tuned.metrics[controller]
 
-    def status(self, controller: str, tuned: bool, noisy: bool = False) -> str:
+    def _trace(self, controller: str, tuned: bool, noisy: bool = False) -> Trace:
+        """The run of ``controller``, tuned or with its default gains, on the mission or on the noisy check (a
+        default not in the base mission, pid-euler, was flown beside the tuned runs)."""
         key = f"{controller}{TUNED_SUFFIX}" if tuned else controller
         if noisy:
-            return self.noisy.traces[key].status
+            return self.noisy.traces[key]
         traces = self.tuned.traces if tuned or controller not in self.base.traces else self.base.traces
-        return traces[key].status
+        return traces[key]
+
+    def status(self, controller: str, tuned: bool, noisy: bool = False) -> str:
+        return self._trace(controller, tuned, noisy).status
 
     def _ended(self, controller: str, tuned: bool, noisy: bool) -> str:
         """How a run that did not complete ended, e.g. ``"crashed at t = 12.3 s"`` (its status, lower case)."""
-        traces = self.noisy.traces if noisy else (self.tuned.traces if tuned else self.base.traces)
-        tr = traces.get(f"{controller}{TUNED_SUFFIX}" if tuned else controller)
-        status = self.status(controller, tuned, noisy).lower()
-        return f"{status} at t = {tr.t[-1]:.1f} s" if tr is not None and tr.t.size else status
+        tr = self._trace(controller, tuned, noisy)
+        return f"{tr.status.lower()} at t = {tr.t[-1]:.1f} s" if tr.t.size else tr.status.lower()
 
     def _until(self, controller: str, tuned: bool) -> str:
         """`` (until it crashed at t = …)`` after a noisy-check RMS whose run did not complete, else empty: that RMS
