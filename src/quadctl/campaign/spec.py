@@ -669,14 +669,14 @@ def _build(spec: CampaignSpec, scenario: Any, overrides: dict[str, dict[str, Any
 
 def _with_sensing(scenario: Any, picked: dict[str, str]) -> Any:
     """The scenario compiled again with the ``[sensing]`` choices ``picked`` (module docstring)."""
-    from quadctl.scenarios import compile_scenario
+    from quadctl.scenarios import compile_scenario, switch_estimator
     from quadctl.scenarios.schema import validate
 
     data = scenario.spec.model_dump(mode="json")
     if "imu_part" in picked:
         data["sensors"]["imu"] = [{**e, "part": picked["imu_part"]} for e in data["sensors"]["imu"]]
-    if "estimator" in picked and picked["estimator"] != data["estimator"]["kind"]:
-        data["estimator"] = {"kind": picked["estimator"]}  # the scenario's gains belong to its own kind
+    if "estimator" in picked:
+        switch_estimator(data, picked["estimator"])
     with warnings.catch_warnings():  # the scenario's load already reported its warnings
         warnings.simplefilter("ignore")
         return compile_scenario(validate(data, scenario.name))

@@ -115,6 +115,7 @@ __all__ = [
     "load_scenario",
     "scenario_text",
     "scenarios_folder",
+    "switch_estimator",
 ]
 
 Trajectory = Mission | AttitudePulses | Hover
@@ -160,8 +161,8 @@ class Scenario:
         kind starts from that estimator's default gains (the scenario's belong to its own kind); the scenario's own
         kind keeps its gains (as a campaign's ``[sensing] estimator`` choice does)."""
         data = self.spec.model_dump()
-        if estimator is not None and estimator != data["estimator"]["kind"]:
-            data["estimator"] = {"kind": estimator}
+        if estimator is not None:
+            switch_estimator(data, estimator)
         if duration is not None:
             late = [f"{f} = {t0:g} s" for f, t0 in fault_onsets(self.spec) if t0 >= duration]
             if late:
@@ -172,6 +173,13 @@ class Scenario:
         with warnings.catch_warnings():  # the same plant as before: its warnings were given at load time
             warnings.simplefilter("ignore")
             return compile_scenario(validate(data, self.name), self.source)
+
+
+def switch_estimator(data: dict[str, Any], kind: str) -> None:
+    """Set ``[estimator] kind`` in a scenario's dumped spec ``data``: another kind starts from that estimator's
+    default gains (the scenario's belong to its own kind), the scenario's own kind keeps its gains."""
+    if kind != data["estimator"]["kind"]:
+        data["estimator"] = {"kind": kind}
 
 
 # ------------------------------------------------------------------------------------------------------------
