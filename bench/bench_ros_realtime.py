@@ -8,6 +8,7 @@ physics: the loop of :func:`quadctl.node.fly` in steady state, each part timed);
 is what the middleware and the processes add.
 
     PYTHONPATH=src python bench/bench_ros_realtime.py [--duration 30] [--rate 100] [--controller adsc]
+        [--scenario paper-testbed]
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ import time
 
 from quadctl.node import ControllerCore, GimbalRig, schedule
 from quadctl.ros.cli import fly_graph, format_summary
+from quadctl.ros.defaults import DEFAULT_SCENARIO
 from quadctl.ros.setup import GraphSettings, build_controller, build_scenario, esc_for
 
 #: The issue's target: fraction of missed deadlines at 100 Hz over 30 s.
@@ -29,9 +31,11 @@ def in_process_period_s(s: GraphSettings, n: int = 300, warm: int = 20) -> dict[
     """Seconds per period of the middleware-free lock-step loop in steady state (one rig and one core, both
     compiled and warmed up before timing), in total and split into the rig's sensor reading, the controller core's
     step and the rig's physics period."""
-    sc = build_scenario(GraphSettings(controller=s.controller, rate=s.rate, duration=(n + warm) / s.rate))
+    sc = build_scenario(
+        GraphSettings(scenario=s.scenario, controller=s.controller, rate=s.rate, duration=(n + warm) / s.rate)
+    )
     esc = esc_for(sc)
-    core = ControllerCore(build_controller(s, sc), sc.timing.control_dt, esc)
+    core = ControllerCore.for_scenario(sc, build_controller(s, sc))
     rig = GimbalRig(sc, esc)
     rig.warm_up()
     q_ref = schedule(sc, n + warm)
@@ -55,8 +59,11 @@ def main() -> None:
     p.add_argument("--duration", type=float, default=30.0)
     p.add_argument("--rate", type=float, default=100.0)
     p.add_argument("--controller", default="adsc")
+    p.add_argument("--scenario", default=DEFAULT_SCENARIO, help="the testbed scenario (default %(default)s)")
     a = p.parse_args()
-    s = GraphSettings(controller=a.controller, duration=a.duration, rate=a.rate, realtime=True, record=True)
+    s = GraphSettings(
+        scenario=a.scenario, controller=a.controller, duration=a.duration, rate=a.rate, realtime=True, record=True
+    )
     print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at start")
     split = in_process_period_s(s)
     base = split["period"]

@@ -19,13 +19,12 @@ turns messages into the inputs below and the outputs back into messages. Nothing
   :data:`COMMAND_TIMEOUT` (re-armed by the next command).
 * :func:`fly`: the rig and the controller core in one process, no middleware (the reference for lock-step runs).
 
-Estimator: the rig models the scenario's white-noise sensor model only (``plant.sensors``, applied to the true
-state exactly as :meth:`quadctl.sensors.Sensors.measure_with` does, reported as the IMU's attitude solution and
-rate), not a ``[sensors]`` suite of IMUs, so the core runs with :class:`NoisyTruth` defined here (the
-``Estimator`` interface of :mod:`quadctl.estimation.base`): the adapter puts the reading in ``Measurements.truth``
-and :class:`NoisyTruth` passes it on. Any estimator with the same interface replaces it
-(``ControllerCore(estimator=)``); the estimators of :mod:`quadctl.estimation` need the suite's raw IMU readings,
-which the rig does not publish yet.
+Sensing: the rig publishes what the scenario's sensors report. With a ``[sensors]`` suite (``paper-testbed``: two
+IMUs) that is each IMU's raw readings in its own frame (gyro, specific force, magnetometer, with the suite's noise,
+biases, rates and mounting) and no attitude, and the core runs the scenario's estimator on them (the MEKF of
+``paper-testbed``), exactly as :func:`quadctl.sim.control_period` does in process. Without a suite it is one IMU's
+attitude solution (the white-noise state model applied to the truth) with its gyro, and the core's estimator is
+``noisy-truth`` (:class:`quadctl.estimation.truth.NoisyTruth`), which reads that solution.
 """
 
 from __future__ import annotations
@@ -37,7 +36,7 @@ import math
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -48,6 +47,7 @@ from quadctl import sim, so3
 from quadctl.controllers.base import Command, Controller, safe_command
 from quadctl.errors import ConfigError, require
 from quadctl.estimation.base import Estimator, Measurements
+from quadctl.estimation.truth import NoisyTruth
 from quadctl.model import State
 from quadctl.results import flatten_tree
 from quadctl.scenarios import Scenario
@@ -55,6 +55,7 @@ from quadctl.sensors.encoders import encoder_reading
 from quadctl.trajectory import Reference
 
 __all__ = [
+    "ATTITUDE_READERS",
     "COMMAND_TIMEOUT",
     "EARTH_FIELD_UT",
     "QUAT_NORM_TOLERANCE",
@@ -63,12 +64,12 @@ __all__ = [
     "Esc",
     "GimbalRig",
     "MotorOutput",
-    "NoisyTruth",
     "Packing",
     "RigReading",
     "Sample",
     "check_quaternion",
     "check_sample",
+    "esc_for",
     "fly",
 ]
 
@@ -134,6 +135,17 @@ class Esc:
         return throttle * self.omega_full
 
 
+def esc_for(sc: Scenario) -> Esc:
+    """The testbed's ESCs: full speed at the scenario's nominal rotor limit."""
+    return Esc.for_params(float(sc.nominal.omega_max))
+
+
+def _level(point: np.ndarray) -> State:
+    """At rest, level, at ``point``: the initial-state guess of a core built without a scenario."""
+    z = jnp.zeros(3)
+    return State(p=jnp.asarray(point, dtype=float), v=z, R=jnp.eye(3), omega=z, Omega=jnp.zeros(4))
+
+
 # --------------------------------------------------------------------------------------------------------------
 # Inputs and their checks
 # --------------------------------------------------------------------------------------------------------------
@@ -143,15 +155,28 @@ class Esc:
 class Sample:
     """The latest measurements of one control period, as an adapter decodes them (NumPy, float64).
 
-    Frames: body FLU, world ENU; ``q`` (w, x, y, z) maps body → world.
+    Frames: each IMU's readings in its own frame (``R_mount`` of the core: IMU → body), world ENU; ``q``
+    (w, x, y, z) maps body → world and is NaN where the IMUs report no attitude solution (raw readings).
     """
 
-    t: float  # s      stamp of the IMU sample
-    q: np.ndarray  # (4,)   IMU attitude solution
-    gyro: np.ndarray  # (3,)   rad/s body rate
-    accel: np.ndarray  # (3,)   m/s² specific force, body
-    mag: np.ndarray  # (3,)   µT magnetic field, body
-    Omega: np.ndarray  # (4,)   rad/s rotor speeds (ESC telemetry)
+    t: float  # s        stamp of the IMU sample
+    q: np.ndarray  # (4,)     IMU attitude solution (NaN: none reported)
+    gyro: np.ndarray  # (n, 3)   rad/s body rate, each IMU's frame
+    accel: np.ndarray  # (n, 3)   m/s² specific force, each IMU's frame
+    mag: np.ndarray  # (n, 3)   µT magnetic field, each IMU's frame
+    Omega: np.ndarray  # (4,)     rad/s rotor speeds (ESC telemetry)
+    imu_valid: np.ndarray | None = None  # (n,) bool  a new accelerometer/gyro sample (None: all new)
+    mag_valid: np.ndarray | None = None  # (n,) bool  a new magnetometer sample (None: all new)
+
+    @property
+    def n_imu(self) -> int:
+        return int(np.shape(self.gyro)[0]) if np.ndim(self.gyro) == 2 else 0
+
+    def flags(self) -> tuple[np.ndarray, np.ndarray]:
+        """(imu_valid, mag_valid) as (n,) bool arrays (all True where not given)."""
+        n = self.n_imu
+        as_flags = lambda f: np.ones(n, dtype=bool) if f is None else np.asarray(f, dtype=bool)  # noqa: E731
+        return as_flags(self.imu_valid), as_flags(self.mag_valid)
 
 
 def check_quaternion(q: np.ndarray, name: str) -> str | None:
@@ -167,56 +192,52 @@ def check_quaternion(q: np.ndarray, name: str) -> str | None:
     return None
 
 
-def check_sample(s: Sample) -> str | None:
-    """Why a sample is refused (a field that is non-finite or has the wrong shape, a non-unit ``q``), or None."""
+def check_sample(s: Sample, n_imu: int = 1, attitude: bool = True) -> str | None:
+    """Why a sample is refused, or None: a field that is non-finite or not of the shape of ``n_imu`` IMUs, or (with
+    ``attitude``: the estimator reads the IMU's attitude solution) a ``q`` that is not a unit quaternion."""
     if not math.isfinite(s.t):
         return f"stamp t = {s.t} is not finite"
-    for name, shape in (("gyro", (3,)), ("accel", (3,)), ("mag", (3,)), ("Omega", (4,))):
+    for name, shape in (("gyro", (n_imu, 3)), ("accel", (n_imu, 3)), ("mag", (n_imu, 3)), ("Omega", (4,))):
         a = np.asarray(getattr(s, name), dtype=float)
         if a.shape != shape:
             return f"{name} has shape {a.shape}, expected {shape}"
         if not np.all(np.isfinite(a)):
             return f"{name} = {a.tolist()} is not finite"
-    return check_quaternion(s.q, "q")
+    for name in ("imu_valid", "mag_valid"):
+        f = getattr(s, name)
+        if f is not None and np.shape(f) != (n_imu,):
+            return f"{name} has shape {np.shape(f)}, expected ({n_imu},)"
+    return check_quaternion(s.q, "q") if attitude else None
 
 
 # --------------------------------------------------------------------------------------------------------------
-# The estimator used until the registry lands
+# The control step
 # --------------------------------------------------------------------------------------------------------------
 
-
-@jax.tree_util.register_static
-@dataclass(frozen=True)
-class NoisyTruth:
-    """Estimator that passes on ``meas.truth``: the rig's sensor model output (see the module docstring)."""
-
-    name: ClassVar[str] = "noisy-truth"
-
-    def init(self, x0: State, meas: Measurements) -> Array:
-        return jnp.zeros((), dtype=jnp.int32)  # count of rejected samples (none: the core checks inputs)
-
-    def update(self, est: Array, meas: Measurements, dt: float) -> tuple[State, Array]:
-        return meas.truth, est
+#: Estimators that read the IMU's attitude solution (``Measurements.truth``/``x_meas``) rather than raw readings.
+ATTITUDE_READERS = ("truth", "noisy-truth")
 
 
-def measurements(q: Array, gyro: Array, accel: Array, mag: Array, Omega: Array) -> Measurements:
-    """One IMU mounted in the body frame (R_mount = I), no position fix; ``truth`` holds the IMU's solution."""
-    R = so3.matrix_from_quat(q)
-    x = State(p=jnp.zeros(3), v=jnp.zeros(3), R=R, omega=gyro, Omega=Omega)
-    one = jnp.ones(1, dtype=bool)
+def measurements(x0: State, R_mount: Array, inputs: tuple[Array, ...]) -> Measurements:
+    """The :class:`Measurements` of one sample: the IMUs as mounted (``R_mount`` (n, 3, 3): IMU → body), no position
+    fix. ``truth`` and ``x_meas`` hold the attitude solution ``q`` with the first IMU's rate at the fixed point
+    ``x0.p`` (the node has no other truth; only :data:`ATTITUDE_READERS` read them)."""
+    q, gyro, accel, mag, imu_valid, mag_valid, Omega = inputs
+    x = State(p=x0.p, v=jnp.zeros(3), R=so3.matrix_from_quat(q), omega=R_mount[0] @ gyro[0], Omega=Omega)
     return Measurements(
-        accel=accel[None],
-        gyro=gyro[None],
-        mag=mag[None],
-        imu_valid=one,
-        mag_valid=one,
-        R_mount=jnp.eye(3)[None],
+        accel=accel,
+        gyro=gyro,
+        mag=mag,
+        imu_valid=imu_valid,
+        mag_valid=mag_valid,
+        R_mount=R_mount,
         p_fix=jnp.zeros(3),
         v_fix=jnp.zeros(3),
         fix_valid=jnp.zeros((), dtype=bool),
         fix_age=jnp.zeros(()),
         Omega=Omega,
         truth=x,
+        x_meas=x,
     )
 
 
@@ -231,6 +252,8 @@ def attitude_reference(q_ref: Array, point: Array) -> Reference:
 def _control_step(
     controller: Controller,
     estimator: Estimator,
+    x0: State,
+    R_mount: Array,
     est: Any,
     cstate: Any,
     inputs: tuple[Array, ...],
@@ -239,7 +262,7 @@ def _control_step(
     dt: float,
 ) -> tuple[Command, Any, Any]:
     """Estimator then controller for one control period (pure; compiled once by :class:`ControllerCore`)."""
-    meas = measurements(*inputs)
+    meas = measurements(x0, R_mount, inputs)
     x_hat, est = estimator.update(est, meas, dt)
     cmd, cstate = controller.update(x_hat, attitude_reference(q_ref, point), cstate, dt)
     return cmd, cstate, est
@@ -252,10 +275,12 @@ def _packed_step(packing: Packing, step: Callable[..., tuple[Command, Any, Any]]
 
 
 def _init_states(
-    controller: Controller, estimator: Estimator, point: Array, inputs: tuple[Array, ...], q_ref: Array
+    controller: Controller, estimator: Estimator, x0: State, R_mount: Array, inputs: tuple[Array, ...], q_ref: Array
 ) -> tuple[Any, Any]:
-    meas = measurements(*inputs)
-    return estimator.init(meas.truth, meas), controller.init(meas.truth, attitude_reference(q_ref, point))
+    """Estimator and controller states at the first sample, from the initial-state guess ``x0`` as
+    :func:`quadctl.sim.init_carry` builds them."""
+    meas = measurements(x0, R_mount, inputs)
+    return estimator.init(x0, meas), controller.init(x0, attitude_reference(q_ref, x0.p))
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -294,8 +319,10 @@ class Packing:
         return jax.tree_util.tree_unflatten(self.treedef, leaves)
 
 
-def _packed(packing: Packing, f: Callable[..., Any], *args: Any) -> Array:
-    return packing.pack(f(*args))
+def _read_packed(packing: Packing, read: Callable[..., tuple[Any, Any]], *args: Any) -> tuple[Array, Any]:
+    """``read`` with its readings packed into one vector (:class:`Packing`); the sensor state stays on the device."""
+    readings, sensing = read(*args)
+    return packing.pack(readings), sensing
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -319,8 +346,11 @@ class MotorOutput:
 class ControllerCore:
     """Estimator + controller + ESC encoding, one compiled step per sample (see the module docstring).
 
-    ``log_error`` receives one line when a streak of refused samples starts, ``log_info`` one when it ends (the
-    adapter maps them to its logger).
+    ``x0`` is the initial-state guess the estimator and controller start from (default: level at rest at
+    ``point``), ``R_mount`` (n, 3, 3) the IMUs' mounting (IMU → body; default one IMU along the body axes) and
+    ``estimator`` any :class:`~quadctl.estimation.base.Estimator` (default ``noisy-truth``: the IMU's attitude
+    solution); :meth:`for_scenario` takes all three from a scenario. ``log_error`` receives one line when a streak
+    of refused samples starts, ``log_info`` one when it ends (the adapter maps them to its logger).
     """
 
     def __init__(
@@ -332,24 +362,34 @@ class ControllerCore:
         estimator: Estimator | None = None,
         log_error: Callable[[str], None] = lambda msg: None,
         log_info: Callable[[str], None] = lambda msg: None,
+        x0: State | None = None,
+        R_mount: np.ndarray | None = None,
     ) -> None:
         require(math.isfinite(control_dt) and control_dt > 0, "controller.rate", control_dt, "period must be > 0 s")
         self.controller = controller
         self.estimator = estimator if estimator is not None else NoisyTruth()
         self.control_dt = float(control_dt)
         self.esc = esc
-        self.point = jnp.asarray(np.zeros(3) if point is None else point, dtype=float)
+        self.point = np.zeros(3) if point is None else np.asarray(point, dtype=float)
+        self.x0 = x0 if x0 is not None else _level(self.point)
+        self.R_mount = jnp.asarray(np.eye(3)[None] if R_mount is None else R_mount, dtype=float)
+        self.n_imu = int(self.R_mount.shape[0])
+        #: the estimator reads the IMU's attitude solution (``Sample.q``), not only the raw readings
+        self.reads_attitude = self.estimator.name in ATTITUDE_READERS
         self._log_error, self._log_info = log_error, log_info
         self.refused = 0  # samples refused so far
         self._streak = 0  # consecutive refused samples
-        self._est: Any = None
+        self._est: Any = None  # estimator state (None also for an estimator that keeps none)
+        self._started = False  # states initialised from a first accepted sample
         self._cstate: Any = None
-        # compiled once per core, the controller, estimator and rate baked in (fewer leaves to pass per call); the
-        # command comes back as one packed vector (Packing)
-        step = functools.partial(_control_step, self.controller, self.estimator, dt=self.control_dt)
-        self._init = jax.jit(functools.partial(_init_states, self.controller, self.estimator, self.point))
+        # compiled once per core, the controller, estimator, mounting and rate baked in (fewer leaves to pass per
+        # call); the command comes back as one packed vector (Packing)
+        baked = (self.controller, self.estimator, self.x0, self.R_mount)
+        step = functools.partial(_control_step, *baked, dt=self.control_dt)
+        self._init = jax.jit(functools.partial(_init_states, *baked))
         level = np.array([1.0, 0.0, 0.0, 0.0])
-        warm = Sample(0.0, level, np.zeros(3), np.array([0.0, 0.0, 9.81]), np.zeros(3), np.zeros(4))
+        n = self.n_imu
+        warm = Sample(0.0, level, np.zeros((n, 3)), np.tile([0.0, 0.0, 9.81], (n, 1)), np.zeros((n, 3)), np.zeros(4))
         states = self._states(warm, level)
         shapes = jax.eval_shape(step, *states, self._inputs(warm), level, self.point)
         self._command = Packing.of(shapes[0])
@@ -358,14 +398,33 @@ class ControllerCore:
         safe = safe_command(controller.nominal, cmd.internals)
         self._last = self._output(0.0, safe, held=True)
 
+    @staticmethod
+    def for_scenario(sc: Scenario, controller: Controller, **options: Any) -> ControllerCore:
+        """The core of a scenario: its control period, ESC (:func:`esc_for`), fixed point and initial state, its
+        IMUs' mounting and its estimator (``options``: ``log_error``, ``log_info``)."""
+        suite = sc.plant.suite
+        return ControllerCore(
+            controller,
+            sc.timing.control_dt,
+            esc_for(sc),
+            point=np.asarray(sc.x0.p),
+            estimator=sc.plant.estimator,
+            x0=sc.x0,
+            R_mount=None if suite is None else np.asarray(suite.imus.R_mount),
+            **options,
+        )
+
     # inputs ---------------------------------------------------------------------------------------------------
 
-    @staticmethod
-    def _inputs(s: Sample) -> tuple[np.ndarray, ...]:
-        return tuple(np.asarray(a, dtype=float) for a in (s.q, s.gyro, s.accel, s.mag, s.Omega))
+    def _inputs(self, s: Sample) -> tuple[np.ndarray, ...]:
+        """The compiled step's inputs; ``q`` is level when the estimator does not read it (it may be NaN: none)."""
+        q = np.asarray(s.q, dtype=float) if self.reads_attitude else np.array([1.0, 0.0, 0.0, 0.0])
+        imu_valid, mag_valid = s.flags()
+        arrays = (np.asarray(a, dtype=float) for a in (s.gyro, s.accel, s.mag))
+        return (q, *arrays, imu_valid, mag_valid, np.asarray(s.Omega, dtype=float))
 
     def _states(self, s: Sample, q_ref: np.ndarray) -> tuple[Any, Any]:
-        if self._est is None:
+        if not self._started:
             return self._init(self._inputs(s), np.asarray(q_ref, dtype=float))
         return self._est, self._cstate
 
@@ -394,7 +453,7 @@ class ControllerCore:
         A refused sample (:func:`check_sample`) or reference (:func:`check_quaternion`) leaves the estimator and
         controller state untouched and returns the last safe output again, with ``held=True`` and stamp ``t``.
         """
-        reason = check_sample(sample) or check_quaternion(q_ref, "q_ref")
+        reason = check_sample(sample, self.n_imu, self.reads_attitude) or check_quaternion(q_ref, "q_ref")
         if reason is not None:
             self.refused += 1
             self._streak += 1
@@ -407,6 +466,7 @@ class ControllerCore:
         est, cstate = self._states(sample, q_ref)
         q = np.asarray(q_ref, dtype=float)
         cmd, self._cstate, self._est = self._compiled(self._inputs(sample), q, est, cstate)
+        self._started = True
         self._last = self._output(sample.t, cmd, held=False)
         return self._last
 
@@ -462,37 +522,48 @@ class RigReading:
     """What the rig's sensors report at control period k (NumPy; frames as in :class:`Sample`)."""
 
     k: int
-    t: float  # s      plant time k·control_dt
-    q_imu: np.ndarray  # (4,)   IMU attitude solution (the sensor model applied to the truth)
-    gyro: np.ndarray  # (3,)   rad/s measured body rate (noise and bias)
-    accel: np.ndarray  # (3,)   m/s² specific force (noise-free)
-    mag: np.ndarray  # (3,)   µT body magnetic field (noise-free)
-    encoders: np.ndarray  # (3,)   rad gimbal roll, pitch, yaw, quantised to the encoder resolution
-    Omega: np.ndarray  # (4,)   rad/s rotor speeds (ESC telemetry)
-    q_true: np.ndarray  # (4,)   true attitude (simulation only)
-    omega_true: np.ndarray  # (3,)   rad/s true body rate (simulation only)
+    t: float  # s        plant time k·control_dt
+    q_imu: np.ndarray  # (4,)     IMU attitude solution (white-noise rig); NaN with a suite (raw readings only)
+    gyro: np.ndarray  # (n, 3)   rad/s measured rate, each IMU's frame
+    accel: np.ndarray  # (n, 3)   m/s² specific force, each IMU's frame (noise-free without a suite)
+    mag: np.ndarray  # (n, 3)   µT magnetic field, each IMU's frame (noise-free without a suite)
+    imu_valid: np.ndarray  # (n,)     bool, a new accelerometer/gyro sample this period
+    mag_valid: np.ndarray  # (n,)     bool, a new magnetometer sample (False: none, or the part has none)
+    encoders: np.ndarray  # (3,)     rad gimbal roll, pitch, yaw, quantised to the encoder resolution
+    Omega: np.ndarray  # (4,)     rad/s rotor speeds (ESC telemetry)
+    q_true: np.ndarray  # (4,)     true attitude (simulation only)
+    omega_true: np.ndarray  # (3,)     rad/s true body rate (simulation only)
+    f_true: np.ndarray  # (3,)     m/s² true specific force at the body origin, body frame (simulation only)
+
+    @property
+    def n_imu(self) -> int:
+        return int(self.gyro.shape[0])
 
     def sample(self) -> Sample:
         """The controller-side view of this reading."""
-        return Sample(self.t, self.q_imu, self.gyro, self.accel, self.mag, self.Omega)
+        return Sample(self.t, self.q_imu, self.gyro, self.accel, self.mag, self.Omega, self.imu_valid, self.mag_valid)
 
 
-def _read(plant: sim.Plant, x: State, key: Array, k: Array) -> tuple[Array, ...]:
-    noise = plant.sensors.noise(key, k) if plant.sensors.noisy else None
-    m = plant.sensors.measure_with(x, noise)
+def _read(plant: sim.Plant, dt_c: float, x: State, key: Array, k: Array, sensing: Any) -> tuple[tuple[Array, ...], Any]:
+    """The readings of period k (the order of :class:`RigReading`'s arrays) and the new sensor-suite state.
+
+    With a suite: :func:`quadctl.sim.sense`, the numbers the in-process loop gives its estimator. Without one: the
+    white-noise state model as one IMU's attitude solution and gyro, with its noise-free specific force and field.
+    """
     g = plant.params.g
-    accel = x.R.T @ jnp.stack([0.0 * g, 0.0 * g, g])
-    mag = x.R.T @ jnp.asarray(EARTH_FIELD_UT)
-    return (
-        so3.quat_from_matrix(m.R),
-        m.omega,
-        accel,
-        mag,
-        so3.euler_zyx(x.R),
-        x.Omega,
-        so3.quat_from_matrix(x.R),
-        x.omega,
-    )
+    f_true = x.R.T @ jnp.stack([0.0 * g, 0.0 * g, g])  # the gimbal's pivot does not accelerate
+    if plant.suite is not None:
+        meas, sensing = sim.sense(plant, x, k, key, dt_c, sensing)
+        q_imu = jnp.full(4, jnp.nan)
+        imus = (meas.gyro, meas.accel, meas.mag, meas.imu_valid, meas.mag_valid)
+    else:
+        noise = plant.sensors.noise(key, k) if plant.sensors.noisy else None
+        m = plant.sensors.measure_with(x, noise)
+        q_imu = so3.quat_from_matrix(m.R)
+        one = jnp.ones(1, dtype=bool)
+        imus = (m.omega[None], f_true[None], (x.R.T @ jnp.asarray(EARTH_FIELD_UT))[None], one, one)
+    truth = (so3.euler_zyx(x.R), x.Omega, so3.quat_from_matrix(x.R), x.omega, f_true)
+    return (q_imu, *imus, *truth), sensing
 
 
 def _integrate(plant: sim.Plant, x: State, omega_cmds: Array, t0: Array, dt: float) -> tuple[State, Array]:
@@ -533,13 +604,6 @@ class GimbalRig:
         require(
             not sc.plant.faults.sensors_on, "scenario.faults.sensors", "set", "sensor faults are not supported here"
         )
-        require(
-            sc.plant.suite is None,
-            "scenario.sensors.imu",
-            "set",
-            "the simulated rig publishes the white-noise IMU attitude solution, not a sensor suite's raw readings "
-            "(fly paper-testbed-noisy-truth, or the suite in process: quadctl simulate)",
-        )
         require(math.isfinite(timeout) and timeout > 0, "testbed.command_timeout", timeout, "must be > 0 s")
         self.sc = sc
         self.esc = esc
@@ -555,10 +619,12 @@ class GimbalRig:
         self._held: tuple[float, np.ndarray] | None = None  # (t_rx, Ω from the newest command)
         self._armed = False  # motors follow the commands (armed by the first one, disarmed by the watchdog)
         self.applied = np.zeros((0, 4))  # (n_sub, 4) Ω_cmd of the last period's physics steps [rad/s]
-        # compiled once per rig, the plant baked in
-        read = functools.partial(_read, sc.plant)
-        self._reading = Packing.of(jax.eval_shape(read, self.x, self.key, np.int32(0)))
-        self._read = jax.jit(functools.partial(_packed, self._reading, read))
+        suite = sc.plant.suite
+        self.sensing: Any = suite.init(self.x, sc.plant.params.g) if suite is not None else None
+        # compiled once per rig, the plant baked in; the readings come back as one packed vector
+        read = functools.partial(_read, sc.plant, self.control_dt)
+        self._reading = Packing.of(jax.eval_shape(read, self.x, self.key, np.int32(0), self.sensing)[0])
+        self._read = jax.jit(functools.partial(_read_packed, self._reading, read))
         self._integrate = jax.jit(functools.partial(_integrate, sc.plant, dt=self.dt))
 
     @property
@@ -567,14 +633,15 @@ class GimbalRig:
 
     def warm_up(self) -> None:
         """Compile the sensor and physics steps (so the first real period meets its deadline); state unchanged."""
-        jax.block_until_ready(self._read(self.x, self.key, np.int32(self.k)))
+        jax.block_until_ready(self._read(self.x, self.key, np.int32(self.k), self.sensing))
         jax.block_until_ready(self._integrate(self.x, np.zeros((self.n_sub, 4)), np.float64(self.t)))
 
     def reading(self) -> RigReading:
-        q_imu, gyro, accel, mag, eul, Omega, q_true, omega_true = self._reading.unpack(
-            np.asarray(self._read(self.x, self.key, np.int32(self.k)))
+        """The sensors at the current period (once per period: a suite's state moves on with each reading)."""
+        flat, self.sensing = self._read(self.x, self.key, np.int32(self.k), self.sensing)
+        q_imu, gyro, accel, mag, imu_valid, mag_valid, eul, Omega, q_true, omega_true, f_true = self._reading.unpack(
+            np.asarray(flat)
         )
-        enc = np.radians(encoder_reading(eul))
         return RigReading(
             k=self.k,
             t=self.t,
@@ -582,10 +649,13 @@ class GimbalRig:
             gyro=gyro,
             accel=accel,
             mag=mag,
-            encoders=enc,
+            imu_valid=imu_valid,
+            mag_valid=mag_valid,
+            encoders=np.radians(encoder_reading(eul)),
             Omega=Omega,
             q_true=q_true,
             omega_true=omega_true,
+            f_true=f_true,
         )
 
     def step_commands(self, arrivals: list[tuple[float, np.ndarray]]) -> np.ndarray:

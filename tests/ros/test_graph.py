@@ -76,26 +76,27 @@ def test_lockstep_is_the_middleware_free_loop(lockstep):
     s = lockstep.settings
     sc = build_scenario(s)
     esc = esc_for(sc)
-    local = fly(sc, ControllerCore(build_controller(s, sc), sc.timing.control_dt, esc), esc)
+    local = fly(sc, ControllerCore.for_scenario(sc, build_controller(s, sc)), esc)
     res = lockstep.result
     assert np.all(res.internals["held"] == 0.0), "the controller held its output in a lock-step run"
     assert lockstep.controller["no_command"] == 0 and lockstep.controller["refused_samples"] == 0
     assert res.n == len(local["t"])
     R_local = frames.matrix_from_quat(local["q_true"])
-    # bit for bit: the same compiled steps on the same inputs, in the same order
+    # the plant bit for bit: the same compiled steps on the same inputs, in the same order, and the same PWM counts
     np.testing.assert_array_equal(res.R, R_local)
-    np.testing.assert_array_equal(res.omega_cmd, local["omega_cmd"])
     np.testing.assert_array_equal(res.Omega, local["Omega"])
-    np.testing.assert_array_equal(res.u, local["u"])
-    np.testing.assert_allclose(res.R_c, local["R_c"], rtol=0, atol=1e-15)  # via the setpoint's quaternion: 1 ulp
+    # the controller to the last bits: the magnetometer crosses the wire in tesla (REP 145), µT → T → µT is 1 ulp
+    np.testing.assert_allclose(res.omega_cmd, local["omega_cmd"], rtol=1e-13, atol=0)
+    np.testing.assert_allclose(res.u, local["u"], rtol=0, atol=1e-15 * np.abs(local["u"]).max())
+    np.testing.assert_allclose(res.R_c, local["R_c"], rtol=0, atol=1e-13)  # and via the setpoint's quaternion
 
 
 def test_bag_reads_back_into_a_result(lockstep, tmp_path):
     from quadctl.results import load
 
     res = lockstep.result
-    assert load(lockstep.workdir / "paper-testbed-noisy-truth-adsc-ros.npz") == res  # what the CLI saved
-    assert res.scenario == "paper-testbed-noisy-truth" and res.controller == "adsc" and res.status.name == "COMPLETED"
+    assert load(lockstep.workdir / "paper-testbed-adsc-ros.npz") == res  # what the CLI saved
+    assert res.scenario == "paper-testbed" and res.controller == "adsc" and res.status.name == "COMPLETED"
     assert np.all(np.isfinite(res.R_c)) and "held" in res.internals
     assert {"input_valid", "fallback"} <= set(res.internals)
     assert load(res.save(tmp_path / "r.npz")) == res
@@ -117,7 +118,9 @@ def test_launch_file_starts_the_same_graph(ros):
         text=True,
         check=True,
     ).stdout
-    assert set(msgs.RECORDED) <= set(rec.split())
+    for name in ("paper-testbed", "paper-testbed-noisy-truth"):
+        suite = build_scenario(GraphSettings(scenario=name, duration=0.1)).plant.suite
+        assert set(msgs.recorded(suite)) <= set(rec.split()), name
     tb = subprocess.run(
         ["roslaunch", "--args", "/testbed", "quadctl", "testbed.launch"],
         env=env,

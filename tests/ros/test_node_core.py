@@ -25,7 +25,7 @@ from quadctl.ros.setup import GraphSettings, build_controller, build_scenario, e
 
 @pytest.fixture(scope="module")
 def setup():
-    s = GraphSettings(duration=0.3)
+    s = GraphSettings(scenario="paper-testbed-noisy-truth", duration=0.3)
     sc = build_scenario(s)
     esc = esc_for(sc)
     errors: list[str] = []
@@ -40,9 +40,9 @@ def level_sample(t: float = 0.0, **changes) -> Sample:
     base = dict(
         t=t,
         q=np.array([1.0, 0, 0, 0]),
-        gyro=np.zeros(3),
-        accel=np.array([0, 0, 9.81]),
-        mag=np.zeros(3),
+        gyro=np.zeros((1, 3)),
+        accel=np.array([[0, 0, 9.81]]),
+        mag=np.zeros((1, 3)),
         Omega=np.full(4, 70.0),
     )
     base.update(changes)
@@ -63,8 +63,10 @@ def test_esc_round_trip_within_one_count():
 @pytest.mark.parametrize(
     ("changes", "field"),
     [
-        ({"gyro": np.array([np.nan, 0, 0])}, "gyro"),
-        ({"accel": np.array([0, np.inf, 0])}, "accel"),
+        ({"gyro": np.array([[np.nan, 0, 0]])}, "gyro"),
+        ({"accel": np.array([[0, np.inf, 0]])}, "accel"),
+        ({"mag": np.zeros((2, 3))}, "mag has shape (2, 3), expected (1, 3)"),
+        ({"imu_valid": np.ones(2, dtype=bool)}, "imu_valid"),
         ({"Omega": np.array([70, 70, np.nan, 70])}, "Omega"),
         ({"q": np.array([1.0 + 10 * QUAT_NORM_TOLERANCE, 0, 0, 0])}, "unit quaternion"),
         ({"q": np.array([np.nan, 0, 0, 0])}, "q"),
@@ -80,18 +82,50 @@ def test_check_sample_accepts_float32_rounding():
     assert check_sample(level_sample(q=q)) is None
 
 
+def test_raw_readings_need_no_attitude_solution():
+    """A suite's IMUs report no attitude (q is NaN): accepted when the estimator does not read it."""
+    raw = level_sample(q=np.full(4, np.nan), gyro=np.zeros((2, 3)), accel=np.zeros((2, 3)), mag=np.zeros((2, 3)))
+    assert check_sample(raw, n_imu=2, attitude=False) is None
+    assert "q" in (check_sample(raw, n_imu=2, attitude=True) or "")
+
+
+def test_rig_publishes_the_suites_raw_readings_and_the_core_runs_its_estimator():
+    """paper-testbed: the rig's readings of period 0 are the in-process loop's measurements (quadctl.sim.sense), bit
+    for bit, per IMU in its own frame; the core built for the scenario runs its MEKF on both IMUs."""
+    import jax.numpy as jnp
+
+    from quadctl import sim
+
+    s = GraphSettings(scenario="paper-testbed", duration=0.1)
+    sc = build_scenario(s)
+    rig = GimbalRig(sc, esc_for(sc))
+    r = rig.reading()
+    plant = sc.plant
+    meas, _ = sim.sense(
+        plant, sc.x0, jnp.asarray(0, jnp.int32), rig.key, sc.timing.control_dt, plant.suite.init(sc.x0, plant.params.g)
+    )
+    assert r.n_imu == 2 and np.all(np.isnan(r.q_imu))
+    for name in ("gyro", "accel", "mag", "imu_valid", "mag_valid"):
+        np.testing.assert_array_equal(getattr(r, name), np.asarray(getattr(meas, name)), err_msg=name)
+    assert not np.allclose(r.accel[0], r.accel[1])  # the second IMU is mounted upside down
+    core = ControllerCore.for_scenario(sc, build_controller(s, sc))
+    assert core.estimator.name == "mekf" and core.n_imu == 2 and not core.reads_attitude
+    out = core.step(r.sample(), np.array([1.0, 0, 0, 0]))
+    assert not out.held and np.all(np.isfinite(out.omega_cmd))
+
+
 def test_refused_sample_holds_last_output_and_recovers(setup):
     _sc, _esc, core, errors, infos = setup
     q_ref = np.array([1.0, 0, 0, 0])
     good = core.step(level_sample(0.0), q_ref)
     assert not good.held
-    bad = core.step(level_sample(0.01, gyro=np.array([np.nan, 0, 0])), q_ref)
+    bad = core.step(level_sample(0.01, gyro=np.array([[np.nan, 0, 0]])), q_ref)
     bad2 = core.step(level_sample(0.02, q=np.array([0.5, 0, 0, 0])), q_ref)
     assert bad.held and bad2.held
     np.testing.assert_array_equal(bad.pwm, good.pwm)
     np.testing.assert_array_equal(bad2.omega_cmd, good.omega_cmd)
     assert len(errors) == 1 and "gyro" in errors[0]  # one error per streak
-    again = core.step(level_sample(0.03, gyro=np.array([0.3, 0, 0])), q_ref)
+    again = core.step(level_sample(0.03, gyro=np.array([[0.3, 0, 0]])), q_ref)
     assert not again.held and np.all(np.isfinite(again.omega_cmd))
     assert infos and "2 refused" in infos[-1]
     ref_bad = core.step(level_sample(0.04), np.array([np.nan, 0, 0, 0]))

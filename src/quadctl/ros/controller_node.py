@@ -1,7 +1,7 @@
 """The ``controller`` node: estimator + a registered controller (:class:`quadctl.node.ControllerCore`).
 
-Each IMU sample (``/imu/data`` with the ``/imu/mag`` and ``/joint_states`` of the same stamp: the samples of one
-control period, published by the testbed at the graph's rate, 100 Hz by default) gives one motor command on
+Each control period's samples (every IMU's ``/imuN/data`` and ``/imuN/mag`` with the ``/joint_states`` of the same
+stamp, published by the testbed at the graph's rate, 100 Hz by default) give one motor command on
 ``/motor_command`` stamped like the sample, plus the attitude set-point and the internals for the log. The
 commanded orientation is, in lock-step, the newest ``/ground_station/attitude_command`` whose stamp is not after
 the sample's (the node waits, bounded, until the ground station has sent it, so runs are deterministic), and in
@@ -25,7 +25,7 @@ import numpy as np
 from quadctl import frames
 from quadctl.node import CommandSchedule, ControllerCore, check_quaternion
 from quadctl.ros import msgs, rosnode
-from quadctl.ros.setup import GraphSettings, build_controller, build_scenario, esc_for
+from quadctl.ros.setup import GraphSettings, build_controller, build_scenario
 from quadctl.ros.timing import percentiles, period_stats
 
 __all__ = ["Controller", "main"]
@@ -48,14 +48,14 @@ class Controller:
         self.s = s
         sc = build_scenario(s)
         self.dt = sc.timing.control_dt
-        self.core = ControllerCore(
+        self.core = ControllerCore.for_scenario(
+            sc,
             build_controller(s, sc),
-            self.dt,
-            esc_for(sc),
-            point=np.asarray(sc.x0.p),
             log_error=lambda m: rospy.logerr(f"controller: {m}"),
             log_info=lambda m: rospy.loginfo(f"controller: {m}"),
         )
+        self.imus = msgs.imu_names(sc.plant.suite)
+        self.n_parts = 2 * len(self.imus) + 1  # every IMU's data and mag, and the joint state
         self.internal_shapes = {k: list(np.shape(v)) for k, v in self.core._last.internals.items()}
         q = 100
         self.pub_motor = rospy.Publisher(msgs.MOTORS, JointState, queue_size=q, tcp_nodelay=True)
@@ -65,26 +65,29 @@ class Controller:
         self.is_ready = threading.Event()
         self.sync_lock = threading.Lock()
         self.step_lock = threading.Lock()
-        self.parts: dict[Any, dict[str, Any]] = {}
+        self.parts: dict[Any, dict[tuple[str, int], Any]] = {}
         self.commands = CommandSchedule()
         self.refused_commands = 0
         self.no_command = 0
         self.compute: list[float] = []
         self.out_mono: list[float] = []
-        rospy.Subscriber(msgs.IMU, Imu, self.on_part("imu"), queue_size=q, tcp_nodelay=True)
-        rospy.Subscriber(msgs.MAG, MagneticField, self.on_part("mag"), queue_size=q, tcp_nodelay=True)
-        rospy.Subscriber(msgs.JOINTS, JointState, self.on_part("joints"), queue_size=q, tcp_nodelay=True)
+        for i, name in enumerate(self.imus):
+            rospy.Subscriber(msgs.imu_topic(name), Imu, self.on_part(("imu", i)), queue_size=q, tcp_nodelay=True)
+            rospy.Subscriber(
+                msgs.mag_topic(name), MagneticField, self.on_part(("mag", i)), queue_size=q, tcp_nodelay=True
+            )
+        rospy.Subscriber(msgs.JOINTS, JointState, self.on_part(("joints", 0)), queue_size=q, tcp_nodelay=True)
         rospy.Subscriber(msgs.COMMAND, QuaternionStamped, self.on_command, queue_size=1000)
 
     # inputs -----------------------------------------------------------------------------------------------------
 
-    def on_part(self, part: str) -> Any:
+    def on_part(self, part: tuple[str, int]) -> Any:
         def callback(m: Any) -> None:
             stamp = m.header.stamp
             with self.sync_lock:
                 got = self.parts.setdefault(stamp, {})
                 got[part] = m
-                if len(got) < 3:
+                if len(got) < self.n_parts:
                     if len(self.parts) > SYNC_WINDOW:
                         for old in sorted(self.parts)[:-SYNC_WINDOW]:
                             del self.parts[old]
@@ -120,7 +123,8 @@ class Controller:
     def step(self, stamp: Any, got: dict[str, Any]) -> None:
         if not self.is_ready.is_set():  # no command before the testbed and the recorder listen
             return
-        sample = msgs.sample_of(got["imu"], got["mag"], got["joints"])
+        n = len(self.imus)
+        sample = msgs.sample_of([got["imu", i] for i in range(n)], [got["mag", i] for i in range(n)], got["joints", 0])
         q_ref = self.command_at(stamp)
         if q_ref is None:
             self.no_command += 1

@@ -11,7 +11,6 @@ DEFAULT_RATE = 100.0
 MAX_RATE = 1000.0
 #: Simulated time of ``quadctl ros testbed`` when none is given [s].
 DEFAULT_DURATION = 10.0
-#: The scenario the graph flies when none is given: the testbed with the white-noise state model, the sensing its
-#: simulated rig publishes (``quadctl.node.GimbalRig``: an IMU attitude solution, not the raw readings of the
-#: experiment's ``paper-testbed`` suite, which it refuses).
-DEFAULT_SCENARIO = "paper-testbed-noisy-truth"
+#: The scenario the graph flies when none is given: the testbed experiment's own, two IMUs whose raw readings the
+#: rig publishes and the MEKF in the controller node (``paper-testbed-noisy-truth``: one IMU attitude solution).
+DEFAULT_SCENARIO = "paper-testbed"

@@ -26,10 +26,9 @@ from pathlib import Path
 from typing import Any
 
 from quadctl.errors import QuadctlError
-from quadctl.ros import RosMissingError, install_hint, require_ros
-from quadctl.ros.msgs import RECORDED
+from quadctl.ros import RosMissingError, install_hint, msgs, require_ros
 from quadctl.ros.rosnode import PARAM_NS
-from quadctl.ros.setup import GraphSettings
+from quadctl.ros.setup import GraphSettings, build_scenario
 
 __all__ = ["NODES", "STOP_GRACE", "Graph", "GraphError", "free_port"]
 
@@ -141,7 +140,8 @@ class Graph:
         self._set_params(rosgraph.Master("/quadctl_graph", master_uri=uri))
         if self.bag is not None:
             self.bag.parent.mkdir(parents=True, exist_ok=True)
-            self._spawn("recorder", ["rosbag", "record", "--lz4", "-O", str(self.bag), *RECORDED, "__name:=recorder"])
+            topics = msgs.recorded(build_scenario(self.settings).plant.suite)
+            self._spawn("recorder", ["rosbag", "record", "--lz4", "-O", str(self.bag), *topics, "__name:=recorder"])
         for name in NODES:
             self.start_node(name)
 

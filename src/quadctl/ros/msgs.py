@@ -24,10 +24,10 @@ from geometry_msgs.msg import Quaternion, QuaternionStamped, Vector3  # noqa: E4
 from sensor_msgs.msg import Imu, JointState, MagneticField  # noqa: E402
 from std_msgs.msg import Header, String  # noqa: E402
 
-#: Topics of the graph (publisher → subscribers), see docs/ros.md.
+#: Topics of the graph (publisher → subscribers), see docs/ros.md. Each IMU ``name`` (:func:`imu_names`) has
+#: ``/name/data`` (sensor_msgs/Imu: gyro, specific force and, white-noise rig only, the attitude solution) and
+#: ``/name/mag`` (sensor_msgs/MagneticField), testbed → controller.
 CLOCK = "/clock"  # testbed → all (lock-step only)
-IMU = "/imu/data"  # testbed → controller: attitude solution, gyro, specific force
-MAG = "/imu/mag"  # testbed → controller
 JOINTS = "/joint_states"  # testbed → controller: gimbal encoders, rotor speeds (ESC telemetry)
 TRUTH = "/testbed/truth"  # testbed → recorder: true attitude and rate (simulation only)
 TESTBED_INFO = "/testbed/info"  # testbed, latched JSON: scenario, timing, start time; at the end, the outcome
@@ -38,15 +38,41 @@ CONTROLLER_INFO = "/controller/info"  # controller, latched JSON: controller, ra
 COMMAND = "/ground_station/attitude_command"  # ground station → controller: the commanded orientation schedule
 GROUND_INFO = "/ground_station/info"  # ground station, latched JSON: scenario, number of commands (= ready)
 
-#: Topics the graph's bag records.
-RECORDED = (IMU, MAG, JOINTS, TRUTH, TESTBED_INFO, MOTORS, SETPOINT, INTERNALS, CONTROLLER_INFO, COMMAND, GROUND_INFO)
+#: Topics the graph's bag records besides the IMUs' (:func:`recorded`).
+RECORDED = (JOINTS, TRUTH, TESTBED_INFO, MOTORS, SETPOINT, INTERNALS, CONTROLLER_INFO, COMMAND, GROUND_INFO)
 
 WORLD_FRAME = frames.WORLD_FRAME  # ENU
 BODY_FRAME = frames.BODY_FRAME  # FLU
 GIMBAL_JOINTS = ("gimbal_roll", "gimbal_pitch", "gimbal_yaw")
 ROTOR_JOINTS = ("rotor_1", "rotor_2", "rotor_3", "rotor_4")
-#: ROS's "no orientation estimate" marker (sensor_msgs/Imu: orientation_covariance[0] = -1).
-NO_ORIENTATION = -1.0
+#: ROS's "no estimate of this element" marker (sensor_msgs/Imu: covariance[0] = -1). quadctl sends it in
+#: ``orientation_covariance`` when the IMU reports raw readings only, in the rate and acceleration covariances for a
+#: held reading (no new sample this period) and, by analogy, in ``magnetic_field_covariance`` for a held or missing
+#: magnetometer sample.
+NO_DATA = -1.0
+#: The white-noise rig's one IMU (an attitude solution in the body frame).
+SOLUTION_IMU = "imu"
+
+
+def imu_names(suite: Any) -> tuple[str, ...]:
+    """Names (topic prefixes and frames) of the IMUs of a scenario's sensor suite: ``imu0``, ``imu1``, … (each in
+    its own frame), or :data:`SOLUTION_IMU` alone without a suite."""
+    return (SOLUTION_IMU,) if suite is None else tuple(f"imu{i}" for i in range(suite.imus.n))
+
+
+def imu_topic(name: str) -> str:
+    return f"/{name}/data"
+
+
+def mag_topic(name: str) -> str:
+    return f"/{name}/mag"
+
+
+def recorded(suite: Any) -> tuple[str, ...]:
+    """Every topic the bag of a graph flying a scenario with this sensor suite records, named up front (a
+    recorder started with a pattern only looks for new topics on a ROS-time timer, which a lock-step graph holds
+    still until every node is ready)."""
+    return (*(t for n in imu_names(suite) for t in (imu_topic(n), mag_topic(n))), *RECORDED)
 
 
 def to_xyzw(q: np.ndarray) -> Quaternion:
@@ -75,19 +101,35 @@ def header(stamp: rospy.Time, frame: str = BODY_FRAME) -> Header:
 # testbed → -----------------------------------------------------------------------------------------------------
 
 
-def imu_msg(r: RigReading, stamp: rospy.Time, corrupt: bool = False) -> Imu:
-    """The IMU's attitude solution, gyro and specific force; ``corrupt`` fills them with NaN (fault injection)."""
-    q, gyro, accel = (np.full_like(a, np.nan) if corrupt else a for a in (r.q_imu, r.gyro, r.accel))
+def _covariance(no_data: bool) -> list[float]:
+    return [NO_DATA if no_data else 0.0, *[0.0] * 8]
+
+
+def imu_msg(r: RigReading, i: int, name: str, stamp: rospy.Time, corrupt: bool = False) -> Imu:
+    """IMU i's gyro and specific force (in its own frame ``name``) and, for the white-noise rig's one IMU, its
+    attitude solution (in ``base_link``); ``corrupt`` fills them with NaN (fault injection)."""
+    solution = name == SOLUTION_IMU
+    q = r.q_imu if solution else np.array([1.0, 0.0, 0.0, 0.0])
+    q, gyro, accel = (np.full_like(a, np.nan) if corrupt else a for a in (q, r.gyro[i], r.accel[i]))
+    held = not bool(r.imu_valid[i])
     return Imu(
-        header=header(stamp),
+        header=header(stamp, BODY_FRAME if solution else name),
         orientation=to_xyzw(q),
+        orientation_covariance=_covariance(not solution),
         angular_velocity=vec(gyro),
+        angular_velocity_covariance=_covariance(held),
         linear_acceleration=vec(accel),
+        linear_acceleration_covariance=_covariance(held),
     )
 
 
-def mag_msg(r: RigReading, stamp: rospy.Time) -> MagneticField:
-    return MagneticField(header=header(stamp), magnetic_field=vec(r.mag * 1e-6))
+def mag_msg(r: RigReading, i: int, name: str, stamp: rospy.Time) -> MagneticField:
+    frame = BODY_FRAME if name == SOLUTION_IMU else name
+    return MagneticField(
+        header=header(stamp, frame),
+        magnetic_field=vec(r.mag[i] * 1e-6),
+        magnetic_field_covariance=_covariance(not bool(r.mag_valid[i])),
+    )
 
 
 def joints_msg(r: RigReading, stamp: rospy.Time) -> JointState:
@@ -107,27 +149,33 @@ def truth_msg(r: RigReading, stamp: rospy.Time) -> Imu:
         header=header(stamp),
         orientation=to_xyzw(r.q_true),
         angular_velocity=vec(r.omega_true),
-        linear_acceleration=vec(r.accel),
+        linear_acceleration=vec(r.f_true),
     )
 
 
-def sample_of(imu: Any, mag: Any, joints: Any) -> Sample:
-    """The controller-side :class:`Sample` of one synchronised IMU, magnetometer and joint-state triple."""
-    q = from_xyzw(imu.orientation)
-    if imu.orientation_covariance[0] == NO_ORIENTATION:
+def sample_of(imus: list[Any], mags: list[Any], joints: Any) -> Sample:
+    """The controller-side :class:`Sample` of one period's synchronised IMU and magnetometer messages (in IMU
+    order) and joint state."""
+    q = from_xyzw(imus[0].orientation)
+    if imus[0].orientation_covariance[0] == NO_DATA:
         q = np.full(4, np.nan)
     names = list(joints.name)
     try:
         Omega = np.array([joints.velocity[names.index(n)] for n in ROTOR_JOINTS], dtype=float)
     except (ValueError, IndexError):
         Omega = np.full(4, np.nan)
+    imu_valid = [
+        m.angular_velocity_covariance[0] != NO_DATA and m.linear_acceleration_covariance[0] != NO_DATA for m in imus
+    ]
     return Sample(
-        t=imu.header.stamp.to_sec(),
+        t=imus[0].header.stamp.to_sec(),
         q=q,
-        gyro=unvec(imu.angular_velocity),
-        accel=unvec(imu.linear_acceleration),
-        mag=unvec(mag.magnetic_field) * 1e6,
+        gyro=np.array([unvec(m.angular_velocity) for m in imus]),
+        accel=np.array([unvec(m.linear_acceleration) for m in imus]),
+        mag=np.array([unvec(m.magnetic_field) for m in mags]) * 1e6,
         Omega=Omega,
+        imu_valid=np.array(imu_valid, dtype=bool),
+        mag_valid=np.array([m.magnetic_field_covariance[0] != NO_DATA for m in mags], dtype=bool),
     )
 
 

@@ -13,19 +13,27 @@ from quadctl.controllers.base import Controller
 from quadctl.controllers.registry import CONTROLLERS, make_controller
 from quadctl.errors import ConfigError, require
 from quadctl.experiments.testbed_exp import default_entries
-from quadctl.node import COMMAND_TIMEOUT, Esc
+from quadctl.node import COMMAND_TIMEOUT, esc_for
 from quadctl.ros.defaults import DEFAULT_DURATION, DEFAULT_RATE, DEFAULT_SCENARIO, MAX_RATE
 from quadctl.scenarios import Scenario, compile_scenario, load_scenario
 from quadctl.scenarios.schema import validate
 
-__all__ = ["DEFAULT_DURATION", "DEFAULT_RATE", "MAX_RATE", "GraphSettings", "build_controller", "build_scenario"]
+__all__ = [
+    "DEFAULT_DURATION",
+    "DEFAULT_RATE",
+    "MAX_RATE",
+    "GraphSettings",
+    "build_controller",
+    "build_scenario",
+    "esc_for",
+]
 
 
 @dataclass(frozen=True)
 class GraphSettings:
     """The settings every node of one graph shares (ROS parameters ``/quadctl/...``)."""
 
-    scenario: str = DEFAULT_SCENARIO  # shipped name or TOML path (an attitude scenario without a sensor suite)
+    scenario: str = DEFAULT_SCENARIO  # shipped name or TOML path (an attitude scenario)
     controller: str = "adsc"  # a registered controller
     duration: float = DEFAULT_DURATION  # s simulated (lock-step) or wall-clock (real time)
     rate: float = DEFAULT_RATE  # Hz controller and IMU rate
@@ -69,13 +77,8 @@ def build_scenario(s: GraphSettings) -> Scenario:
         out = compile_scenario(validate(data, sc.name), sc.source)
     if out.kind != "attitude":
         raise ConfigError("scenario", s.scenario, 'the ROS testbed flies attitude scenarios (kind = "attitude")')
-    if out.plant.suite is not None:
-        raise ConfigError(
-            "scenario",
-            s.scenario,
-            "has a sensor suite ([[sensors.imu]]): the ROS rig publishes the white-noise IMU attitude solution only "
-            f"(fly {DEFAULT_SCENARIO}, or the suite in process with quadctl simulate)",
-        )
+    if out.plant.faults.sensors_on:
+        raise ConfigError("scenario", s.scenario, "has sensor faults: the ROS rig does not inject them")
     return out
 
 
@@ -85,8 +88,3 @@ def build_controller(s: GraphSettings, sc: Scenario) -> Controller:
     entries = {e.controller: e for e in default_entries(sc)}
     overrides = dict(entries[s.controller].overrides) if s.controller in entries else None
     return make_controller(s.controller, sc.nominal, overrides)
-
-
-def esc_for(sc: Scenario) -> Esc:
-    """The testbed's ESCs: full speed at the nominal model's rotor limit."""
-    return Esc.for_params(float(sc.nominal.omega_max))

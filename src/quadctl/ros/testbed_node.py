@@ -1,9 +1,11 @@
 """The ``testbed`` node: the simulated 3-DOF gimbal (:class:`quadctl.node.GimbalRig`) standing in for hardware.
 
-Each control period it publishes the IMU (``sensor_msgs/Imu`` + ``sensor_msgs/MagneticField``), the encoders and
-rotor speeds (``sensor_msgs/JointState``), the truth (``/testbed/truth``, simulation only) and, in lock-step, the
-``/clock``; it flies the PWM counts of ``/motor_command`` through the ESC model, and cuts the motors when the newest
-command is older than the command timeout (50 ms).
+Each control period it publishes every IMU of the scenario (``sensor_msgs/Imu`` + ``sensor_msgs/MagneticField`` on
+``/imuN/data`` and ``/imuN/mag``: a sensor suite's raw readings; ``/imu/...`` with the attitude solution without a
+suite, :func:`quadctl.ros.msgs.imu_names`), the encoders and rotor speeds (``sensor_msgs/JointState``), the truth
+(``/testbed/truth``, simulation only) and, in lock-step, the ``/clock``; it flies the PWM counts of
+``/motor_command`` through the ESC model, and cuts the motors when the newest command is older than the command
+timeout (50 ms).
 
 * Lock-step (``/use_sim_time``): period k is published at sim time :data:`LOCKSTEP_EPOCH` + t_k, and the rig
   advances only when the controller's command for it has arrived (``/clock`` is re-sent while it waits, so a late
@@ -14,7 +16,7 @@ command is older than the command timeout (50 ms).
   command at the testbed) and deadline misses (a command not here before the next sample).
 
 Private parameters: ``~summary`` (path of the JSON summary), ``~corrupt_imu_at`` (list of times [s] at which the
-IMU message is sent with NaN in it: fault injection).
+first IMU's message is sent with NaN in it: fault injection).
 """
 
 from __future__ import annotations
@@ -28,9 +30,9 @@ from typing import Any
 import numpy as np
 
 from quadctl import sim
-from quadctl.node import GimbalRig
+from quadctl.node import GimbalRig, esc_for
 from quadctl.ros import msgs, rosnode
-from quadctl.ros.setup import GraphSettings, build_scenario, esc_for
+from quadctl.ros.setup import GraphSettings, build_scenario
 from quadctl.ros.timing import percentiles, period_stats
 
 rospy = rosnode.rospy
@@ -60,8 +62,9 @@ class Testbed:
         self.n = self.sc.timing.n_steps
         self.corrupt = {round(float(t) / self.dt) for t in rospy.get_param("~corrupt_imu_at", [])}
         q = 1000  # messages a slow subscriber (the recorder) may lag behind before the publisher drops any
-        self.pub_imu = rospy.Publisher(msgs.IMU, Imu, queue_size=q)
-        self.pub_mag = rospy.Publisher(msgs.MAG, MagneticField, queue_size=q)
+        self.imus = msgs.imu_names(self.sc.plant.suite)
+        self.pub_imu = [rospy.Publisher(msgs.imu_topic(n), Imu, queue_size=q) for n in self.imus]
+        self.pub_mag = [rospy.Publisher(msgs.mag_topic(n), MagneticField, queue_size=q) for n in self.imus]
         self.pub_joints = rospy.Publisher(msgs.JOINTS, JointState, queue_size=q)
         self.pub_truth = rospy.Publisher(msgs.TRUTH, Imu, queue_size=q)
         self.pub_info = rospy.Publisher(msgs.TESTBED_INFO, String, queue_size=2, latch=True)
@@ -139,12 +142,14 @@ class Testbed:
     def publish(self, k: int) -> None:
         r = self.rig.reading()
         st = self.stamp(k)
-        self.pub_mag.publish(msgs.mag_msg(r, st))
+        for i, name in enumerate(self.imus):
+            self.pub_mag[i].publish(msgs.mag_msg(r, i, name, st))
         self.pub_joints.publish(msgs.joints_msg(r, st))
         self.pub_truth.publish(msgs.truth_msg(r, st))
         if k in self.corrupt:
-            rospy.logwarn(f"testbed: fault injection, NaN IMU message at t = {r.t:.3f} s")
-        self.pub_imu.publish(msgs.imu_msg(r, st, corrupt=k in self.corrupt))
+            rospy.logwarn(f"testbed: fault injection, NaN {self.imus[0]} message at t = {r.t:.3f} s")
+        for i, name in enumerate(self.imus):
+            self.pub_imu[i].publish(msgs.imu_msg(r, i, name, st, corrupt=i == 0 and k in self.corrupt))
 
     def barrier(self) -> None:
         """Wait for the controller and the ground station (ready and connected) and the recorder before the first
@@ -154,7 +159,7 @@ class Testbed:
         if self.pub_clock is not None:  # sim-time nodes (the recorder) wait for a valid /clock before subscribing
             threading.Thread(target=self._clock_until, args=(stop,), daemon=True).start()
         try:
-            for pub in (self.pub_imu, self.pub_mag, self.pub_joints):
+            for pub in (*self.pub_imu, *self.pub_mag, self.pub_joints):
                 rosnode.wait_subscribers(pub, 1 + extra)
             rosnode.wait_subscribers(self.pub_truth, extra)
             rosnode.wait_for(lambda: self.controller_info is not None, "the controller's /controller/info")

@@ -5,7 +5,7 @@
 
      `quadctl ros testbed` starts the same graph (and a roscore on a free port) without roslaunch; docs/ros.md. -->
 <launch>
-  <arg name="scenario" default="paper-testbed-noisy-truth"/>
+  <arg name="scenario" default="paper-testbed"/>
   <arg name="controller" default="adsc"/>
   <arg name="realtime" default="false"/>
   <arg name="duration" default="10.0"/>
@@ -28,8 +28,10 @@
   <node pkg="quadctl" type="quadctl_node" name="controller" args="controller" output="screen"/>
   <!-- the run ends when the testbed has flown the duration -->
   <node pkg="quadctl" type="quadctl_node" name="testbed" args="testbed" output="screen" required="true"/>
+  <!-- the topics of quadctl.ros.msgs.recorded() for both shipped testbed scenarios (paper-testbed: /imu0, /imu1;
+       paper-testbed-noisy-truth: /imu); a suite with more IMUs adds /imuN/data and /imuN/mag -->
   <node if="$(arg record)" pkg="rosbag" type="record" name="recorder" output="screen"
-        args="--lz4 -O $(arg bag) /imu/data /imu/mag /joint_states /testbed/truth /testbed/info /motor_command
-              /controller/attitude_setpoint /controller/internals /controller/info
-              /ground_station/attitude_command /ground_station/info"/>
+        args="--lz4 -O $(arg bag) /imu0/data /imu0/mag /imu1/data /imu1/mag /imu/data /imu/mag
+              /joint_states /testbed/truth /testbed/info /motor_command /controller/attitude_setpoint
+              /controller/internals /controller/info /ground_station/attitude_command /ground_station/info"/>
 </launch>
