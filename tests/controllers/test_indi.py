@@ -101,6 +101,10 @@ def test_law_matches_an_independent_numpy_evaluation(indi: INDI, paper_params: Q
         omega=jnp.array([0.2, -0.1, 0.05]),
         Omega=jnp.array([72.0, 69.0, 71.0, 70.5]),
     )
+    # adaptive (Smeur's LMS on): the fixed-effectiveness law is its μ_G = 0 case
+    adaptive = dataclasses.replace(indi.gains, mu_G=jnp.array([0.3, 0.2, 0.1]), eps_G=jnp.asarray(0.02))
+    indi = dataclasses.replace(indi, gains=adaptive)
+    g = indi.gains
     cs0 = indi.init(x, ref)
     noisy = lambda f: LowPass2(y=f.y + 0.01 * rng.normal(size=f.y.shape), y_dot=0.3 * rng.normal(size=f.y.shape))  # noqa: E731
     cs = INDIState(
@@ -110,6 +114,9 @@ def test_law_matches_an_independent_numpy_evaluation(indi: INDI, paper_params: Q
         thrust=noisy(cs0.thrust),
         R_d_prev=cs0.R_d_prev @ so3.exp(jnp.array([0.0, 0.0, 1e-3])),
         Omega_d=jnp.array([0.01, -0.02, 0.05]),
+        G_scale=jnp.array([[0.9, 0.05, -0.02], [0.03, 1.1, 0.01], [-0.04, 0.02, 0.8]]),
+        est_omega=noisy(cs0.est_omega),
+        est_u=LowPass2(y=cs0.est_u.y + 5.0 * rng.normal(size=3), y_dot=10.0 * rng.normal(size=3)),
     )
     cmd, new = jax.jit(lambda x, ref, cs: indi.update(x, ref, cs, DT))(x, ref, cs)
 
@@ -139,11 +146,25 @@ def test_law_matches_an_independent_numpy_evaluation(indi: INDI, paper_params: Q
     omega_c = npx["R"].T @ R_d @ Omega_d + np.asarray(g.K_xi) * xi
     nu = np.asarray(g.K_Omega) * (omega_c - npx["omega"])
     B = np.array([Kb, Kb, Kb * Kd])
-    u_w = u_f[1:] + J @ (nu - wdot_f) / B
+    # Smeur's LMS on the H_G-filtered increments, normalised, projected
+    wG = float(g.omega_G)
+    _, wdot_G = np_filter_step(np.asarray(cs.est_omega.y), np.asarray(cs.est_omega.y_dot), npx["omega"], wG, z, DT)
+    u_G, _ = np_filter_step(np.asarray(cs.est_u.y), np.asarray(cs.est_u.y_dot), (Mu @ npx["Omega"] ** 2)[1:], wG, z, DT)
+    G0 = np.linalg.inv(J) @ np.diag(B)
+    S = np.asarray(cs.G_scale)
+    phi_G = G0 @ (u_G - np.asarray(cs.est_u.y))
+    err = S @ phi_G - (wdot_G - np.asarray(cs.est_omega.y_dot))
+    mu, eps, bound = np.asarray(g.mu_G), float(g.eps_G), float(g.G_bound)
+    S_new = S - np.outer(mu * err, phi_G) / (eps**2 + phi_G @ phi_G)
+    off = 1 - 1 / bound
+    s_hat = np.where(np.eye(3, dtype=bool), np.clip(S_new, 1 / bound, bound), np.clip(S_new, -off, off))
+    assert np.all(np.abs(s_hat - S) > 1e-8)  # the step moved every element, none at a bound
+    u_w = u_f[1:] + J @ np.linalg.solve(s_hat, nu - wdot_f) / B
 
     np.testing.assert_allclose(np.asarray(cmd.R_c), R_d, atol=1e-12)
     np.testing.assert_allclose(np.asarray(cmd.u), np.concatenate([[u_v], u_w]), rtol=1e-10)
     np.testing.assert_allclose(np.asarray(new.Omega_d), Omega_d, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(new.G_scale), s_hat, rtol=1e-12)
     assert float(cmd.internals["fallback"]) == 0.0
 
 
@@ -273,3 +294,40 @@ def test_short_mission_tracking(indi: INDI, paper_params: QuadrotorParams) -> No
     err = np.linalg.norm(rec["x"].p - rec["ref"].p, axis=1)
     assert np.sqrt(np.mean(err**2)) < 0.01
     assert err.max() < 0.03
+
+
+@pytest.mark.slow
+def test_adaptive_indi_learns_the_true_effectiveness() -> None:
+    """Smeur's LMS (μ_G = 0.3) on Table 4's uncertain plant: Ŝ converges to the true G G0⁻¹ (K_b 0.9×, J 1.25×
+    with products of inertia: 0.72 on roll and pitch, 0.86 on yaw)."""
+    import warnings
+
+    from quadctl.experiments.common import simulate
+    from quadctl.scenarios import load_scenario
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the paper's inertia (E22)
+        sc = load_scenario("paper-table4")
+    nom, true = sc.nominal, sc.plant.params
+    G0 = np.linalg.solve(np.asarray(nom.J), np.diag(np.asarray(model.input_gains(nom))))
+    S_true = np.linalg.solve(np.asarray(true.J), np.diag(np.asarray(model.input_gains(true)))) @ np.linalg.inv(G0)
+    r = simulate(sc, "indi", overrides={"mu_G": np.full(3, 0.3)})
+    S = np.asarray(r.internals["G_scale"])
+    assert r.status.name == "COMPLETED"
+    S_end = S[-len(S) // 6 :].mean(axis=0)  # the last 4 s
+    np.testing.assert_allclose(np.diag(S_end), np.diag(S_true), rtol=0.04)
+    np.testing.assert_allclose(S_end, S_true, atol=0.05)
+    assert np.abs(np.diag(S[0]) - 1).max() < 0.05 and np.abs(np.diag(S_end) - 1).min() > 0.1  # it moved
+
+
+def test_without_adaptation_the_law_is_the_fixed_effectiveness_indi(paper_params: QuadrotorParams) -> None:
+    """μ_G = 0 (the matched and default gains): Ŝ stays I exactly and the increment equals the fixed-G law bit for
+    bit, so every experiment flown before the LMS existed is unchanged."""
+    from quadctl.controllers.indi import indi_torque_input, lms_effectiveness, nominal_effectiveness
+
+    rng = np.random.default_rng(3)
+    du, dw, nu, wdot, uf = (jnp.asarray(rng.normal(size=3) * s) for s in (50.0, 2.0, 5.0, 5.0, 300.0))
+    S = lms_effectiveness(jnp.eye(3), du, dw, nominal_effectiveness(paper_params), jnp.zeros(3), 0.5, 2.0)
+    assert np.array_equal(np.asarray(S), np.eye(3))
+    fixed = indi_torque_input(uf, nu, wdot, paper_params)
+    assert np.array_equal(np.asarray(indi_torque_input(uf, nu, wdot, paper_params, S)), np.asarray(fixed))

@@ -17,7 +17,14 @@ acceleration into the wanted one::
     safeguard (q_z ≥ 0.2 g, tilt ≤ 60°), b3c = τ_c/‖τ_c‖, R_d as ADSC eq (24), u_v = m0 τ_cᵀRe3 / K_b0
     ω_c = RᵀR_d Ω_d + K_ξ ξ,  ξ = 2 sin(θ/2) n with θ n = log(RᵀR_d)       [TK, attitude P → rate]
     ν = K_Ω (ω_c − ω)                                                 [TK, rate P → angular acceleration]
-    u_ω = u_ω,f + B0⁻¹ J0 (ν − ω̇_f),  u_f = H[M_u Ω²], ω̇_f = d/dt H[ω]       [Smeur, INDI law, G2 = 0]
+    u_ω = u_ω,f + B0⁻¹ J0 Ŝ⁻¹(ν − ω̇_f),  u_f = H[M_u Ω²], ω̇_f = d/dt H[ω]    [Smeur, INDI law, G2 = 0]
+    Ŝ ← Π[Ŝ − μ (Ŝφ − Δω̇_G) φᵀ / (ε² + φᵀφ)],  φ = G0 Δu_ω,G                  [Smeur, adaptive INDI: LMS]
+
+with Δ the change over one period of the signals through a second, slower filter H_G (ω_G) [Smeur, adaptive INDI].
+Ŝ (3, 3) is the online estimate of the control effectiveness G = Ŝ G0 relative to the nominal G0 = J0⁻¹B0 (Smeur's
+LMS on G, normalised: docs/controllers.md), Π the projection of its diagonal onto [1/b, b] and of the rest onto
+±(1 − 1/b); with μ = 0 (the matched and default gains) Ŝ stays I and the law is the fixed-effectiveness INDI, bit for
+bit.
 
 What it measures: the body rate ω and the rotor speeds Ω of the state it is given (the loop's measurement or
 estimate: gyro and ESC telemetry), and the velocity v, whose filtered derivative stands in for the accelerometer
@@ -27,6 +34,7 @@ collective is the nominal hover (spec §5.2), as for the other controllers.
 
 from __future__ import annotations
 
+import math
 from typing import Any, ClassVar
 
 import jax.numpy as jnp
@@ -42,11 +50,21 @@ from quadctl.controllers.base import (
     hover_collective,
     safeguard_thrust_vector,
 )
-from quadctl.controllers.gains import gain
+from quadctl.controllers.gains import GainRange, gain
 from quadctl.model import QuadrotorParams, State
 from quadctl.trajectory import Reference
 
-__all__ = ["INDI", "INDIGains", "INDIState", "LowPass2", "dirty_rate", "indi_torque_input", "shortest_error"]
+__all__ = [
+    "INDI",
+    "INDIGains",
+    "INDIState",
+    "LowPass2",
+    "dirty_rate",
+    "indi_torque_input",
+    "lms_effectiveness",
+    "nominal_effectiveness",
+    "shortest_error",
+]
 
 _E3 = jnp.array([0.0, 0.0, 1.0])
 
@@ -64,6 +82,12 @@ class INDIGains:
     omega_f : natural frequency of the second-order measurement filter H(s) [rad/s], scalar; range > 0
     zeta_f : damping ratio of H(s) [-], scalar; range > 0
     tau_Omega_d : time constant of the dirty derivative that gives Ω_d from R_d [s], scalar; range > 0
+    mu_G : normalised LMS step of the effectiveness estimate per axis (row of Ŝ) [-], shape (3,); range [0, 2)
+        (0: no adaptation, the default; stable below 2)
+    omega_G : natural frequency of the estimation filter H_G(s) the LMS reads (its own, slower than H: less gyro
+        noise in the increments) [rad/s], scalar; range > 0
+    eps_G : angular-acceleration increment below which the LMS barely adapts [rad/s²], scalar; range > 0
+    G_bound : b: the diagonal of Ŝ is kept in [1/b, b], the rest in ±(1 − 1/b) [-], scalar; range > 1
     """
 
     k_x: Array = gain("1/s²", tunable=True)  # (3,)
@@ -73,6 +97,10 @@ class INDIGains:
     omega_f: Array = gain("rad/s", tunable=True)  # ()
     zeta_f: Array = gain("-")  # ()
     tau_Omega_d: Array = gain("s", tunable=True)  # ()
+    mu_G: Array = gain("-", GainRange(0.0, 2.0, False, high_open=True))  # (3,)
+    omega_G: Array = gain("rad/s")  # ()
+    eps_G: Array = gain("rad/s²")  # ()
+    G_bound: Array = gain("-", GainRange(1.0, math.inf, True))  # ()
 
     @classmethod
     def matched(cls, adsc_gains: Any, nominal: QuadrotorParams) -> INDIGains:
@@ -80,7 +108,8 @@ class INDIGains:
 
         Position: a_c = a_d − k_x e_p − k_v e_v with k_x = K_pΛ_p, k_v = Λ_p + K_p (poles at −Λ_p, −K_p). Attitude:
         with ω̇ = ν (the inversion's ideal), ë = −K_Ω K_ξ e − K_Ω ė, so K_ξ = K_R, K_Ω = K_ω. Filter: ω_f = 50 rad/s,
-        ζ_f = 1/√2 (docs/controllers.md); τ = 20 ms as Lee's. ``nominal`` is unused (INDI's gains are
+        ζ_f = 1/√2 (docs/controllers.md); τ = 20 ms as Lee's; no effectiveness adaptation (μ_G = 0; ε_G = 0.5 rad/s²
+        and the bound 2 apply once μ_G is set). ``nominal`` is unused (INDI's gains are
         accelerations, independent of the vehicle) and kept for the common signature.
         """
         del nominal
@@ -94,6 +123,10 @@ class INDIGains:
                 omega_f=50.0,
                 zeta_f=1.0 / jnp.sqrt(2.0),
                 tau_Omega_d=0.02,
+                mu_G=jnp.zeros(3),
+                omega_G=25.0,
+                eps_G=0.5,
+                G_bound=2.0,
             )
         )
 
@@ -151,6 +184,10 @@ class INDIState:
     thrust : filter on the specific thrust vector (K_b0/m0) ΣΩ² R e3 [m/s²], (3,)
     R_d_prev : previous desired attitude, (3, 3)
     Omega_d : filtered desired body rate [rad/s], (3,)
+    G_scale : Ŝ, the control effectiveness relative to the nominal: G = Ŝ J0⁻¹B0 [-], (3, 3)
+    est_omega : estimation filter H_G on ω [rad/s], (3,); its ẏ is the angular acceleration the LMS reads
+    est_u : estimation filter H_G on u_ω = (M_u Ω²)[1:] [rad²/s²], (3,)
+    est_gyro : estimation filter H_G on the nominal gyroscopic acceleration −J0⁻¹(ω × J0ω) [rad/s²], (3,)
     """
 
     omega: LowPass2
@@ -159,6 +196,10 @@ class INDIState:
     thrust: LowPass2
     R_d_prev: Array
     Omega_d: Array
+    G_scale: Array
+    est_omega: LowPass2
+    est_u: LowPass2
+    est_gyro: LowPass2
 
 
 # --------------------------------------------------------------------------------------------------------------
@@ -180,9 +221,44 @@ def dirty_rate(R_d_prev: Array, R_d: Array, Omega_d_prev: Array, tau: Array, dt:
     return (tau * Omega_d_prev + dt * raw) / (tau + dt)
 
 
-def indi_torque_input(u_omega_f: Array, nu: Array, omega_dot_f: Array, nominal: QuadrotorParams) -> Array:
-    """u_ω = u_ω,f + B0⁻¹J0(ν − ω̇_f) [rad²/s²]: the INDI increment [Smeur, INDI law] (G1⁻¹ = B0⁻¹J0, G2 = 0)."""
-    return u_omega_f + (nominal.J @ (nu - omega_dot_f)) / model.input_gains(nominal)
+def indi_torque_input(
+    u_omega_f: Array, nu: Array, omega_dot_f: Array, nominal: QuadrotorParams, G_scale: Array | None = None
+) -> Array:
+    """u_ω = u_ω,f + B0⁻¹J0 Ŝ⁻¹(ν − ω̇_f) [rad²/s²]: the INDI increment [Smeur, INDI law] (G1 = Ŝ J0⁻¹B0, G2 = 0;
+    ``G_scale`` Ŝ (3, 3), None: I)."""
+    dnu = nu - omega_dot_f
+    if G_scale is not None:
+        dnu = jnp.linalg.solve(G_scale, dnu)  # exact at Ŝ = I (LU of the identity)
+    return u_omega_f + (nominal.J @ dnu) / model.input_gains(nominal)
+
+
+def nominal_effectiveness(nominal: QuadrotorParams) -> Array:
+    """G0 = J0⁻¹B0 [rad/s² per rad²/s²], (3, 3): the angular acceleration per unit of u_ω under the nominal model."""
+    return jnp.linalg.solve(nominal.J, jnp.diag(model.input_gains(nominal)))
+
+
+def gyroscopic_acceleration(omega: Array, nominal: QuadrotorParams) -> Array:
+    """−J0⁻¹(ω × J0ω) [rad/s²]: the angular acceleration the nominal model knows besides the input's (eq 3)."""
+    return -jnp.linalg.solve(nominal.J, jnp.cross(omega, nominal.J @ omega))
+
+
+def lms_effectiveness(
+    G_scale: Array, du_f: Array, domega_dot_f: Array, G0: Array, mu: Array, eps: Array, bound: Array
+) -> Array:
+    """One normalised-LMS step of Ŝ on the filtered increments [Smeur, adaptive INDI], projected.
+
+    The incremental model Δω̇_G = Ŝ G0 Δu_G (the filters are linear, so a disturbance, slow against one period,
+    drops out of the increments); with φ = G0 Δu_G the prediction error e = Ŝφ − Δω̇_G and
+    Ŝ⁺ = Π[Ŝ − diag(μ) e φᵀ / (ε² + φᵀφ)], Π clipping the diagonal to [1/b, b] and the rest to ±(1 − 1/b).
+    Smeur's plain LMS is μ2 e Δuᵀ μ1: normalising makes μ dimensionless (the same on every vehicle), and ε keeps
+    increments below the noise from moving the estimate.
+    """
+    phi = G0 @ du_f
+    e = G_scale @ phi - domega_dot_f
+    S = G_scale - (mu * e)[:, None] * phi[None, :] / (eps * eps + small_sum(phi * phi))
+    eye = jnp.eye(3, dtype=bool)
+    off = 1.0 - 1.0 / bound
+    return jnp.where(eye, jnp.clip(S, 1.0 / bound, bound), jnp.clip(S, -off, off))
 
 
 def specific_thrust_vector(x: State, nominal: QuadrotorParams) -> Array:
@@ -228,7 +304,18 @@ class INDI:
     def init(self, x: State, ref: Reference) -> INDIState:
         f_w, f_u, f_v, f_t = (LowPass2.at_rest(s) for s in self._signals(x))
         R_d, _ = self._desired(x, ref, f_v.y_dot, f_t.y)
-        return INDIState(omega=f_w, u=f_u, v=f_v, thrust=f_t, R_d_prev=R_d, Omega_d=jnp.zeros(3))
+        return INDIState(
+            omega=f_w,
+            u=f_u,
+            v=f_v,
+            thrust=f_t,
+            R_d_prev=R_d,
+            Omega_d=jnp.zeros(3),
+            G_scale=jnp.eye(3),
+            est_omega=LowPass2.at_rest(f_w.y),
+            est_u=LowPass2.at_rest(f_u.y[1:]),
+            est_gyro=LowPass2.at_rest(gyroscopic_acceleration(x.omega, self.nominal)),
+        )
 
     @guard_inputs
     def update(self, x: State, ref: Reference, cstate: INDIState, dt: float) -> tuple[Command, INDIState]:
@@ -242,8 +329,32 @@ class INDI:
         xi = shortest_error(x.R, R_d)
         omega_c = x.R.T @ R_d @ Omega_d + g.K_xi * xi  # [TK, attitude P → rate]
         nu = g.K_Omega * (omega_c - x.omega)  # [TK, rate P → angular acceleration]
-        u_omega = indi_torque_input(f_u.y[1:], nu, f_w.y_dot, nom)  # [Smeur, INDI law]
+        u_meas = self._signals(x)[1]  # M_u Ω² (XLA shares it with the filters')
+        e_w = cstate.est_omega.step(x.omega, g.omega_G, g.zeta_f, dt)  # [Smeur, adaptive INDI: H_G]
+        e_u = cstate.est_u.step(u_meas[1:], g.omega_G, g.zeta_f, dt)
+        e_c = cstate.est_gyro.step(gyroscopic_acceleration(x.omega, nom), g.omega_G, g.zeta_f, dt)
+        G_scale = lms_effectiveness(  # [Smeur, adaptive INDI]
+            cstate.G_scale,
+            e_u.y - cstate.est_u.y,
+            (e_w.y_dot - cstate.est_omega.y_dot) - (e_c.y - cstate.est_gyro.y),
+            nominal_effectiveness(nom),
+            g.mu_G,
+            g.eps_G,
+            g.G_bound,
+        )
+        u_omega = indi_torque_input(f_u.y[1:], nu, f_w.y_dot, nom, G_scale)  # [Smeur, INDI law]
         u = jnp.concatenate([jnp.atleast_1d(u_v), u_omega])
-        internals = {"xi": xi, "nu": nu, "omega_dot_f": f_w.y_dot, "a_f": f_v.y_dot}
-        new = INDIState(omega=f_w, u=f_u, v=f_v, thrust=f_t, R_d_prev=R_d, Omega_d=Omega_d)
+        internals = {"xi": xi, "nu": nu, "omega_dot_f": f_w.y_dot, "a_f": f_v.y_dot, "G_scale": G_scale}
+        new = INDIState(
+            omega=f_w,
+            u=f_u,
+            v=f_v,
+            thrust=f_t,
+            R_d_prev=R_d,
+            Omega_d=Omega_d,
+            G_scale=G_scale,
+            est_omega=e_w,
+            est_u=e_u,
+            est_gyro=e_c,
+        )
         return finish(u, R_d, nom, internals, self.mixer), new
