@@ -117,6 +117,7 @@ def test_law_matches_an_independent_numpy_evaluation(indi: INDI, paper_params: Q
         G_scale=jnp.array([[0.9, 0.05, -0.02], [0.03, 1.1, 0.01], [-0.04, 0.02, 0.8]]),
         est_omega=noisy(cs0.est_omega),
         est_u=LowPass2(y=cs0.est_u.y + 5.0 * rng.normal(size=3), y_dot=10.0 * rng.normal(size=3)),
+        est_gyro=noisy(cs0.est_gyro),
     )
     cmd, new = jax.jit(lambda x, ref, cs: indi.update(x, ref, cs, DT))(x, ref, cs)
 
@@ -153,7 +154,9 @@ def test_law_matches_an_independent_numpy_evaluation(indi: INDI, paper_params: Q
     G0 = np.linalg.inv(J) @ np.diag(B)
     S = np.asarray(cs.G_scale)
     phi_G = G0 @ (u_G - np.asarray(cs.est_u.y))
-    err = S @ phi_G - (wdot_G - np.asarray(cs.est_omega.y_dot))
+    c = -np.linalg.solve(J, np.cross(npx["omega"], J @ npx["omega"]))  # the nominal gyroscopic acceleration
+    c_G, _ = np_filter_step(np.asarray(cs.est_gyro.y), np.asarray(cs.est_gyro.y_dot), c, wG, z, DT)
+    err = S @ phi_G - ((wdot_G - np.asarray(cs.est_omega.y_dot)) - (c_G - np.asarray(cs.est_gyro.y)))
     mu, eps, bound = np.asarray(g.mu_G), float(g.eps_G), float(g.G_bound)
     S_new = S - np.outer(mu * err, phi_G) / (eps**2 + phi_G @ phi_G)
     off = 1 - 1 / bound
