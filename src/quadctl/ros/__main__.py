@@ -7,7 +7,14 @@ NODE is ``testbed``, ``controller`` or ``ground_station``; the rest of the comma
 from __future__ import annotations
 
 import importlib
+import os
 import sys
+
+#: XLA flags of every node process: Eigen's ops on the calling thread. A node's steps are a millisecond of work
+#: each; XLA's multi-threaded Eigen pool hands ops to worker threads, and the pools of three JAX processes (testbed,
+#: controller, ground station) beside the roscore and the recorder contend for the cores and delay the step
+#: (bench/bench_ros_realtime.py: the deadline misses, docs/ros.md). Set before any quadctl module starts JAX.
+NODE_XLA_FLAGS = ("--xla_cpu_multi_thread_eigen=false",)
 
 NODES = {
     "testbed": "quadctl.ros.testbed_node",
@@ -22,6 +29,8 @@ def main(argv: list[str] | None = None) -> int:
         print(f"usage: python -m quadctl.ros {{{','.join(NODES)}}} [ROS arguments]", file=sys.stderr)
         return 2
     sys.argv = [f"quadctl-{args[0]}", *args[1:]]
+    flags = os.environ.get("XLA_FLAGS", "").split()
+    os.environ["XLA_FLAGS"] = " ".join([*flags, *(f for f in NODE_XLA_FLAGS if f not in flags)])
     importlib.import_module(NODES[args[0]]).main()
     return 0
 

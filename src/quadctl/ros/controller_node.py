@@ -7,6 +7,12 @@ commanded orientation is, in lock-step, the newest ``/ground_station/attitude_co
 the sample's (the node waits, bounded, until the ground station has sent it, so runs are deterministic), and in
 real time the newest one received.
 
+In real time the node answers the newest complete sample only: a worker thread takes it from a one-slot mailbox,
+and a sample that a newer one replaced before the worker got to it is skipped (counted in the summary; the
+testbed counts it as a missed deadline). A controller that fell behind (a CPU stall) so resumes on fresh data at
+once instead of working through a backlog of stale samples, each answered too late. Lock-step answers every sample
+in its callback, in order.
+
 Refused inputs (NaN/inf, a non-unit quaternion, a missing attitude command) are logged with ``rospy.logerr`` and
 the last safe command is sent again; a refused attitude command is dropped (the previous one stays in effect).
 Private parameter ``~summary``: path of the JSON summary written at shutdown (refusals, compute-time statistics).
@@ -58,9 +64,9 @@ class Controller:
         self.n_parts = 2 * len(self.imus) + 1  # every IMU's data and mag, and the joint state
         self.internal_shapes = {k: list(np.shape(v)) for k, v in self.core._last.internals.items()}
         q = 100
-        self.pub_motor = rospy.Publisher(msgs.MOTORS, JointState, queue_size=q, tcp_nodelay=True)
-        self.pub_setpoint = rospy.Publisher(msgs.SETPOINT, QuaternionStamped, queue_size=q)
-        self.pub_internals = rospy.Publisher(msgs.INTERNALS, JointState, queue_size=q)
+        self.pub_motor = rosnode.publisher(msgs.MOTORS, JointState, tcp_nodelay=True)
+        self.pub_setpoint = rosnode.publisher(msgs.SETPOINT, QuaternionStamped)
+        self.pub_internals = rosnode.publisher(msgs.INTERNALS, JointState)
         self.pub_info = rospy.Publisher(msgs.CONTROLLER_INFO, String, queue_size=2, latch=True)
         self.is_ready = threading.Event()
         self.sync_lock = threading.Lock()
@@ -70,7 +76,13 @@ class Controller:
         self.refused_commands = 0
         self.no_command = 0
         self.compute: list[float] = []
+        self.cpu: list[float] = []  # the node's CPU seconds (every thread) after each answered sample
         self.out_mono: list[float] = []
+        self.mailbox: tuple[Any, dict[tuple[str, int], Any]] | None = None  # real time: the newest complete sample
+        self.mail = threading.Condition()
+        self.skipped = 0  # real time: complete samples replaced by a newer one before they were answered
+        if s.realtime:
+            threading.Thread(target=self.worker, name="controller-step", daemon=True).start()
         for i, name in enumerate(self.imus):
             rospy.Subscriber(msgs.imu_topic(name), Imu, self.on_part(("imu", i)), queue_size=q, tcp_nodelay=True)
             rospy.Subscriber(
@@ -93,9 +105,30 @@ class Controller:
                             del self.parts[old]
                     return
                 del self.parts[stamp]
-            self.step(stamp, got)
+            if self.s.realtime:
+                self.post(stamp, got)
+            else:
+                self.step(stamp, got)
 
         return callback
+
+    def post(self, stamp: Any, got: dict[tuple[str, int], Any]) -> None:
+        """Real time: put a complete sample in the mailbox for the worker (replacing one not taken yet)."""
+        with self.mail:
+            if self.mailbox is not None:
+                self.skipped += 1
+            self.mailbox = (stamp, got)
+            self.mail.notify()
+
+    def worker(self) -> None:
+        """Real time: answer the newest complete sample, one at a time."""
+        while not rospy.is_shutdown():
+            with self.mail:
+                if not self.mail.wait_for(lambda: self.mailbox is not None, timeout=0.1):
+                    continue
+                stamp, got = self.mailbox
+                self.mailbox = None
+            self.step(stamp, got)
 
     def on_command(self, m: Any) -> None:
         q = msgs.from_xyzw(m.quaternion)
@@ -134,6 +167,7 @@ class Controller:
             t0 = time.perf_counter()
             out = self.core.step(sample, q_ref)
             self.compute.append(time.perf_counter() - t0)
+            self.cpu.append(time.process_time())
             self.pub_motor.publish(msgs.motor_msg(out, stamp))
             self.out_mono.append(time.monotonic())
         self.pub_setpoint.publish(msgs.setpoint_msg(out, stamp, frames.quat_from_matrix(out.R_c)))
@@ -157,6 +191,14 @@ class Controller:
         self.is_ready.set()
         self.pub_info.publish(msgs.json_msg(info))
 
+    def cpu_per_period_ms(self) -> float:
+        """The node's CPU time (every thread, ROS's included) per control period of wall time between its first
+        and last answer [ms]."""
+        if len(self.cpu) < 2 or self.out_mono[-1] <= self.out_mono[0]:
+            return float("nan")
+        periods = (self.out_mono[-1] - self.out_mono[0]) / self.dt
+        return 1e3 * (self.cpu[-1] - self.cpu[0]) / periods
+
     def summary(self) -> dict[str, Any]:
         return {
             "controller": self.s.controller,
@@ -164,9 +206,11 @@ class Controller:
             "refused_samples": self.core.refused,
             "refused_commands": self.refused_commands,
             "no_command": self.no_command,
+            "skipped_samples": self.skipped,
             "timing": {
                 "compute": percentiles(np.asarray(self.compute)),
                 "output_period": period_stats(np.asarray(self.out_mono), self.dt),
+                "cpu_per_sample_ms": self.cpu_per_period_ms(),
             },
         }
 

@@ -30,8 +30,8 @@ from std_msgs.msg import String  # noqa: E402
 
 #: How far ahead of its time [s] each schedule sample is sent.
 LOOKAHEAD = 0.2
-#: Polling period [s, wall clock] of the publishing loop.
-POLL = 0.002
+#: Longest sleep [s, wall clock] of the publishing loop (lock-step: /clock moves only when the nodes answer).
+POLL = 0.01
 
 
 def main() -> None:
@@ -39,7 +39,7 @@ def main() -> None:
     sc = build_scenario(s)
     dt, n = sc.timing.control_dt, sc.timing.n_steps
     q = schedule(sc, n)
-    pub = rospy.Publisher(msgs.COMMAND, QuaternionStamped, queue_size=1000, latch=True)
+    pub = rosnode.publisher(msgs.COMMAND, QuaternionStamped, latch=True)
     ahead = 0.0 if s.realtime else LOOKAHEAD
     info: dict[str, Any] = {}
 
@@ -61,5 +61,7 @@ def main() -> None:
             m.quaternion = msgs.to_xyzw(q[k])
             pub.publish(m)
             k += 1
-        time.sleep(POLL)
+        if k < n:  # until the next command is due (real time) or for POLL (lock-step: sim time, when it moves)
+            due = t0 + k * dt - ahead - rospy.get_time()
+            time.sleep(min(max(due, 0.0), POLL) if s.realtime else POLL)
     rospy.spin()

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import os
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +25,20 @@ def start(name: str) -> GraphSettings:
     """``rospy.init_node(name)`` and the graph's settings (parameters under :data:`PARAM_NS`)."""
     rospy.init_node(name)
     return GraphSettings.from_params(rospy.get_param(PARAM_NS, {}))
+
+
+def publisher(topic: str, msg_class: Any, **options: Any) -> Any:
+    """A synchronous publisher: ``publish`` serialises and writes to every subscriber in the calling thread.
+
+    rospy's default (``queue_size=N``) hands each message to a writer thread per subscriber connection; at 100 Hz
+    that handoff, a thread switch under the GIL per message and subscriber, is what cost the real-time graph most
+    of its CPU (docs/ros.md, *Measured*). Synchronous writes never drop a message either (a full socket makes the
+    publisher wait), which a lock-step graph wants. rospy warns that ``queue_size=None`` is synchronous: that is
+    the point, so the warning is silenced here.
+    """
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", "The publisher should be created with an explicit", SyntaxWarning)
+        return rospy.Publisher(topic, msg_class, queue_size=None, **options)
 
 
 def wait_for(cond: Any, what: str, timeout: float = CONNECT_TIMEOUT) -> None:

@@ -61,12 +61,12 @@ class Testbed:
         self.dt = self.sc.timing.control_dt
         self.n = self.sc.timing.n_steps
         self.corrupt = {round(float(t) / self.dt) for t in rospy.get_param("~corrupt_imu_at", [])}
-        q = 1000  # messages a slow subscriber (the recorder) may lag behind before the publisher drops any
         self.imus = msgs.imu_names(self.sc.plant.suite)
-        self.pub_imu = [rospy.Publisher(msgs.imu_topic(n), Imu, queue_size=q) for n in self.imus]
-        self.pub_mag = [rospy.Publisher(msgs.mag_topic(n), MagneticField, queue_size=q) for n in self.imus]
-        self.pub_joints = rospy.Publisher(msgs.JOINTS, JointState, queue_size=q)
-        self.pub_truth = rospy.Publisher(msgs.TRUTH, Imu, queue_size=q)
+        pub = rosnode.publisher
+        self.pub_imu = [pub(msgs.imu_topic(n), Imu, tcp_nodelay=True) for n in self.imus]
+        self.pub_mag = [pub(msgs.mag_topic(n), MagneticField, tcp_nodelay=True) for n in self.imus]
+        self.pub_joints = pub(msgs.JOINTS, JointState, tcp_nodelay=True)
+        self.pub_truth = pub(msgs.TRUTH, Imu)
         self.pub_info = rospy.Publisher(msgs.TESTBED_INFO, String, queue_size=2, latch=True)
         self.pub_clock = None if s.realtime else rospy.Publisher(msgs.CLOCK, Clock, queue_size=10)
         self.lock = threading.Condition()
@@ -210,12 +210,13 @@ class Testbed:
     def run_realtime(self) -> None:
         self.t0_mono = time.monotonic() + START_DELAY
         self.t0_wall = time.time() + START_DELAY
+        self.cpu = [time.process_time(), float("nan")]  # the node's CPU seconds over the loop (every thread)
         self.pub_info.publish(msgs.json_msg(self.info(state="running")))
         seen = [0, 0]
         for k in range(self.n):
             target = self.t0_mono + k * self.dt
-            while (left := target - time.monotonic()) > 0:
-                time.sleep(min(left, 0.002) if left > 0.0005 else 0.0)
+            while (left := target - time.monotonic()) > 0:  # one sleep, no spinning: the CPU is the graph's
+                time.sleep(left)
             self.lateness[k] = time.monotonic() - target
             if k > 0:
                 # arrival in plant time, clamped into the period being integrated: a testbed starved of CPU
@@ -230,6 +231,7 @@ class Testbed:
                     break
             self.publish(k)
             self.pub_mono[k] = time.monotonic()
+        self.cpu[1] = time.process_time()
         if not rospy.is_shutdown():
             time.sleep(2 * self.dt)  # the last sample's answer
 
@@ -247,6 +249,7 @@ class Testbed:
             "latency": percentiles(rx - pub),
             "tick_lateness": percentiles(self.lateness[:n]),
             "command_period": period_stats(rx, self.dt),
+            "cpu_per_period_ms": 1e3 * (self.cpu[1] - self.cpu[0]) / max(n, 1),
         }
 
     def summary(self) -> dict[str, Any]:

@@ -42,13 +42,20 @@ def describe(testbed: dict[str, Any], controller: dict[str, Any] | None) -> list
         f"std {tm['command_period']['jitter_std']:.3f}, max {tm['command_period']['jitter_max']:.3f}",
         "testbed tick lateness [ms]: " + _fmt(tm["tick_lateness"]),
     ]
+    cpu = [f"testbed {tm['cpu_per_period_ms']:.2f}"] if "cpu_per_period_ms" in tm else []
     if controller and "timing" in controller:
         ct = controller["timing"]
+        if "cpu_per_sample_ms" in ct:
+            cpu.append(f"controller {ct['cpu_per_sample_ms']:.2f}")
+        if "skipped_samples" in controller:
+            lines.append(f"samples the controller skipped (a newer one had arrived): {controller['skipped_samples']}")
         lines.append("controller step compute time [ms]: " + _fmt(ct["compute"]))
         lines.append(
             "controller output period jitter [ms]: "
             f"std {ct['output_period']['jitter_std']:.3f}, max {ct['output_period']['jitter_max']:.3f}"
         )
+    if cpu:
+        lines.append("CPU time per control period, all of the node's threads (ROS included) [ms]: " + ", ".join(cpu))
     return lines
 
 
