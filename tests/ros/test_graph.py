@@ -27,8 +27,11 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 
 #: Simulated seconds of the lock-step run: the +20° roll step at 1 s and its settling.
 LOCKSTEP_DURATION = 2.0
-#: Plant time [s] of the NaN IMU message in the real-time run, and of the controller's kill after it.
+#: Plant time [s] of the first NaN IMU message in the real-time run, and of the controller's kill after it. The
+#: glitch lasts NAN_PERIODS samples: a real-time controller answers the newest sample and may skip one when it is
+#: behind, so at least one of them is answered (and refused) on a loaded machine too.
 NAN_AT = 1.0
+NAN_PERIODS = 3
 KILL_AFTER = 2.0
 #: How long the restarted controller flies before the run is ended [s].
 AFTER_RESUME = 2.0
@@ -145,7 +148,9 @@ def realtime(ros, tmp_path_factory):
 
     wd = tmp_path_factory.mktemp("realtime")
     s = GraphSettings(controller="adsc", duration=600.0, realtime=True)  # ended early by finish()
-    with Graph(s, wd, testbed_params={"corrupt_imu_at": [NAN_AT]}) as g:
+    dt = 1.0 / s.rate
+    glitch = [NAN_AT + i * dt for i in range(NAN_PERIODS)]
+    with Graph(s, wd, testbed_params={"corrupt_imu_at": glitch}) as g:
         g.wait_log("testbed", "real time")
         g.wait_log("controller", "input valid again")  # the NaN sample was refused, the next one flown
         time.sleep(KILL_AFTER)
@@ -183,12 +188,18 @@ def test_realtime_prints_its_timing_summary(realtime):
 
 def test_nan_imu_is_refused_logged_and_the_loop_goes_on(realtime):
     res, tb = realtime["result"], realtime["testbed"]
-    k = round(NAN_AT / tb["control_dt"])
-    assert f"refused input at t = {NAN_AT + tb['t0']:.3f} s" in realtime["controller_log"]
-    held = res.internals["held"]  # 1: refused, last safe command sent; NaN: no answer in the bag
-    assert held[k] == 1.0 and not np.any(held[k - 10 : k] == 1.0) and not np.any(held[k + 1 : k + 50] == 1.0)
-    assert np.any(held[k + 1 : k + 20] == 0.0)  # the samples after it were flown (NaN: not in the bag)
-    np.testing.assert_array_equal(res.omega_cmd[k], res.omega_cmd[k - 1])  # the last safe command again
+    k0 = round(NAN_AT / tb["control_dt"])
+    ks = range(k0, k0 + NAN_PERIODS)
+    held = res.internals["held"]  # 1: refused, last safe command sent; NaN: no answer in the bag (skipped)
+    answered = [k for k in ks if np.isfinite(held[k])]
+    assert answered and all(held[k] == 1.0 for k in answered)  # every glitch sample answered was refused
+    first = answered[0]
+    assert f"refused input at t = {first * tb['control_dt'] + tb['t0']:.3f} s" in realtime["controller_log"]
+    assert not np.any(held[k0 - 10 : k0] == 1.0) and not np.any(held[ks[-1] + 1 : ks[-1] + 50] == 1.0)
+    assert np.any(held[ks[-1] + 1 : ks[-1] + 20] == 0.0)  # the samples after it were flown (NaN: not in the bag)
+    flown = max(k for k in range(k0) if held[k] == 0.0)  # the last command flown before the glitch
+    for k in answered:
+        np.testing.assert_array_equal(res.omega_cmd[k], res.omega_cmd[flown])  # the last safe command again
     assert held[0] != 1.0  # the ground station's first command was there before the first sample
 
 
