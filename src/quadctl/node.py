@@ -32,6 +32,7 @@ from __future__ import annotations
 import bisect
 import dataclasses
 import functools
+import itertools
 import math
 import threading
 from collections.abc import Callable
@@ -298,6 +299,12 @@ class Packing:
     treedef: Any
     shapes: tuple[tuple[int, ...], ...]
     dtypes: tuple[Any, ...]
+    #: (start, stop) of each leaf in the flat vector (derived from ``shapes``)
+    spans: tuple[tuple[int, int], ...] = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        ends = np.cumsum([0, *(math.prod(s) for s in self.shapes)]).tolist()
+        object.__setattr__(self, "spans", tuple(itertools.pairwise(ends)))
 
     @staticmethod
     def of(tree: Any) -> Packing:
@@ -312,10 +319,14 @@ class Packing:
         return jnp.concatenate([jnp.ravel(a).astype(dtype) for a in leaves])
 
     def unpack(self, flat: np.ndarray) -> Any:
-        """The tree back, with NumPy leaves of the original shapes and dtypes."""
-        ends = np.cumsum([math.prod(s) for s in self.shapes])
-        parts = np.split(np.asarray(flat), ends[:-1])
-        leaves = [a.reshape(s).astype(d) for a, s, d in zip(parts, self.shapes, self.dtypes, strict=True)]
+        """The tree back, with NumPy leaves of the original shapes and dtypes (float leaves are read-only views of
+        one host copy of ``flat``: a node's period unpacks two of these, so no per-leaf copies)."""
+        host = np.array(flat)  # one copy, owned
+        host.flags.writeable = False
+        leaves = []
+        for (a, b), shape, dtype in zip(self.spans, self.shapes, self.dtypes, strict=True):
+            view = host[a:b].reshape(shape)
+            leaves.append(view if dtype == host.dtype else view.astype(dtype))
         return jax.tree_util.tree_unflatten(self.treedef, leaves)
 
 
