@@ -18,9 +18,10 @@ acceleration into the wanted one::
     ω_c = RᵀR_d Ω_d + K_ξ ξ,  ξ = 2 sin(θ/2) n with θ n = log(RᵀR_d)       [TK, attitude P → rate]
     ν = K_Ω (ω_c − ω)                                                 [TK, rate P → angular acceleration]
     u_ω = u_ω,f + B0⁻¹ J0 Ŝ⁻¹(ν − ω̇_f),  u_f = H[M_u Ω²], ω̇_f = d/dt H[ω]    [Smeur, INDI law, G2 = 0]
-    Ŝ ← Π[Ŝ − μ (Ŝφ − Δω̇_G) φᵀ / (ε² + φᵀφ)],  φ = G0 Δu_ω,G                  [Smeur, adaptive INDI: LMS]
+    Ŝ ← Π[Ŝ − μ (Ŝφ − (Δω̇_G − Δc_G)) φᵀ / (ε² + φᵀφ)],  φ = G0 Δu_ω,G           [Smeur, adaptive INDI: LMS]
 
-with Δ the change over one period of the signals through a second, slower filter H_G (ω_G) [Smeur, adaptive INDI].
+with Δ the change over one period of the signals through a second, slower filter H_G (ω_G) [Smeur, adaptive INDI]
+and c = −J0⁻¹(ω × J0ω) the gyroscopic acceleration the nominal model knows (not in Smeur: docs/controllers.md).
 Ŝ (3, 3) is the online estimate of the control effectiveness G = Ŝ G0 relative to the nominal G0 = J0⁻¹B0 (Smeur's
 LMS on G, normalised: docs/controllers.md), Π the projection of its diagonal onto [1/b, b] and of the rest onto
 ±(1 − 1/b); with μ = 0 (the matched and default gains) Ŝ stays I and the law is the fixed-effectiveness INDI, bit for
@@ -108,8 +109,8 @@ class INDIGains:
 
         Position: a_c = a_d − k_x e_p − k_v e_v with k_x = K_pΛ_p, k_v = Λ_p + K_p (poles at −Λ_p, −K_p). Attitude:
         with ω̇ = ν (the inversion's ideal), ë = −K_Ω K_ξ e − K_Ω ė, so K_ξ = K_R, K_Ω = K_ω. Filter: ω_f = 50 rad/s,
-        ζ_f = 1/√2 (docs/controllers.md); τ = 20 ms as Lee's; no effectiveness adaptation (μ_G = 0; ε_G = 0.5 rad/s²
-        and the bound 2 apply once μ_G is set). ``nominal`` is unused (INDI's gains are
+        ζ_f = 1/√2 (docs/controllers.md); τ = 20 ms as Lee's; no effectiveness adaptation (μ_G = 0; ω_G = 25 rad/s,
+        ε_G = 0.5 rad/s² and the bound 2 apply once μ_G is set). ``nominal`` is unused (INDI's gains are
         accelerations, independent of the vehicle) and kept for the common signature.
         """
         del nominal
