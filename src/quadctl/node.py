@@ -410,9 +410,14 @@ class ControllerCore:
         self._last = self._output(0.0, safe, held=True)
 
     @staticmethod
-    def for_scenario(sc: Scenario, controller: Controller, **options: Any) -> ControllerCore:
+    def for_scenario(
+        sc: Scenario,
+        controller: Controller,
+        log_error: Callable[[str], None] = lambda msg: None,
+        log_info: Callable[[str], None] = lambda msg: None,
+    ) -> ControllerCore:
         """The core of a scenario: its control period, ESC (:func:`esc_for`), fixed point and initial state, its
-        IMUs' mounting and its estimator (``options``: ``log_error``, ``log_info``)."""
+        IMUs' mounting and its estimator."""
         suite = sc.plant.suite
         return ControllerCore(
             controller,
@@ -420,9 +425,10 @@ class ControllerCore:
             esc_for(sc),
             point=np.asarray(sc.x0.p),
             estimator=sc.plant.estimator,
+            log_error=log_error,
+            log_info=log_info,
             x0=sc.x0,
             R_mount=None if suite is None else np.asarray(suite.imus.R_mount),
-            **options,
         )
 
     # inputs ---------------------------------------------------------------------------------------------------

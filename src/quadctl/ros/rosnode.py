@@ -27,7 +27,7 @@ def start(name: str) -> GraphSettings:
     return GraphSettings.from_params(rospy.get_param(PARAM_NS, {}))
 
 
-def publisher(topic: str, msg_class: Any, **options: Any) -> Any:
+def publisher(topic: str, msg_class: Any, *, latch: bool = False, tcp_nodelay: bool = False) -> Any:
     """A synchronous publisher: ``publish`` serialises and writes to every subscriber in the calling thread.
 
     rospy's default (``queue_size=N``) hands each message to a writer thread per subscriber connection; at 100 Hz
@@ -38,7 +38,7 @@ def publisher(topic: str, msg_class: Any, **options: Any) -> Any:
     """
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", "The publisher should be created with an explicit", SyntaxWarning)
-        return rospy.Publisher(topic, msg_class, queue_size=None, **options)
+        return rospy.Publisher(topic, msg_class, queue_size=None, latch=latch, tcp_nodelay=tcp_nodelay)
 
 
 def wait_for(cond: Any, what: str, timeout: float = CONNECT_TIMEOUT) -> None:
