@@ -210,7 +210,7 @@ class Controller:
             "timing": {
                 "compute": percentiles(np.asarray(self.compute)),
                 "output_period": period_stats(np.asarray(self.out_mono), self.dt),
-                "cpu_per_sample_ms": self.cpu_per_period_ms(),
+                "cpu_per_period_ms": self.cpu_per_period_ms(),
             },
         }
 

@@ -45,8 +45,8 @@ def describe(testbed: dict[str, Any], controller: dict[str, Any] | None) -> list
     cpu = [f"testbed {tm['cpu_per_period_ms']:.2f}"] if "cpu_per_period_ms" in tm else []
     if controller and "timing" in controller:
         ct = controller["timing"]
-        if "cpu_per_sample_ms" in ct:
-            cpu.append(f"controller {ct['cpu_per_sample_ms']:.2f}")
+        if "cpu_per_period_ms" in ct:
+            cpu.append(f"controller {ct['cpu_per_period_ms']:.2f}")
         if "skipped_samples" in controller:
             lines.append(f"samples the controller skipped (a newer one had arrived): {controller['skipped_samples']}")
         lines.append("controller step compute time [ms]: " + _fmt(ct["compute"]))
