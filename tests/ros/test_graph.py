@@ -180,8 +180,11 @@ def test_realtime_prints_its_timing_summary(realtime):
     run = GraphRun(realtime["settings"], tb, realtime["controller"], realtime["result"], None, Path("."))
     text = format_summary(run)
     print(text)
-    for key in ("deadline misses", "end-to-end latency", "period jitter", "p50", "p99"):
+    for key in ("deadline misses", "end-to-end latency", "period jitter", "p50", "p99", "CPU time per control period"):
         assert key in text
+    ctl = realtime["controller"]
+    assert ctl["skipped_samples"] >= 0 and ctl["timing"]["cpu_per_period_ms"] > 0
+    assert tb["timing"]["cpu_per_period_ms"] > 0
     lat = tb["timing"]["latency"]
     assert lat["n"] > 100 and 0 < lat["p50"] <= lat["p99"] <= lat["max"]
 
