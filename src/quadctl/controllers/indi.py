@@ -285,10 +285,12 @@ class INDI:
         nom = self.nominal
         return x.omega, model.input_matrix(nom.l) @ (x.Omega * x.Omega), x.v, specific_thrust_vector(x, nom)
 
-    def _filters(self, x: State, cs: INDIState, dt: float) -> tuple[LowPass2, LowPass2, LowPass2, LowPass2]:
-        """The four synchronised filters after this period's measurement."""
+    def _filters(
+        self, signals: tuple[Array, ...], cs: INDIState, dt: float
+    ) -> tuple[LowPass2, LowPass2, LowPass2, LowPass2]:
+        """The four synchronised filters after this period's signals (:meth:`_signals`)."""
         g, olds = self.gains, (cs.omega, cs.u, cs.v, cs.thrust)
-        f_w, f_u, f_v, f_t = (f.step(s, g.omega_f, g.zeta_f, dt) for f, s in zip(olds, self._signals(x), strict=True))
+        f_w, f_u, f_v, f_t = (f.step(s, g.omega_f, g.zeta_f, dt) for f, s in zip(olds, signals, strict=True))
         return f_w, f_u, f_v, f_t
 
     def _desired(self, x: State, ref: Reference, a_f: Array, thrust_f: Array) -> tuple[Array, Array]:
@@ -321,7 +323,8 @@ class INDI:
     @guard_inputs
     def update(self, x: State, ref: Reference, cstate: INDIState, dt: float) -> tuple[Command, INDIState]:
         g, nom = self.gains, self.nominal
-        f_w, f_u, f_v, f_t = self._filters(x, cstate, dt)
+        signals = self._signals(x)
+        f_w, f_u, f_v, f_t = self._filters(signals, cstate, dt)
         R_d, u_v = self._desired(x, ref, f_v.y_dot, f_t.y)
         if ref.attitude_only:
             Omega_d = ref.omega
@@ -330,9 +333,8 @@ class INDI:
         xi = shortest_error(x.R, R_d)
         omega_c = x.R.T @ R_d @ Omega_d + g.K_xi * xi  # [TK, attitude P → rate]
         nu = g.K_Omega * (omega_c - x.omega)  # [TK, rate P → angular acceleration]
-        u_meas = self._signals(x)[1]  # M_u Ω² (XLA shares it with the filters')
         e_w = cstate.est_omega.step(x.omega, g.omega_G, g.zeta_f, dt)  # [Smeur, adaptive INDI: H_G]
-        e_u = cstate.est_u.step(u_meas[1:], g.omega_G, g.zeta_f, dt)
+        e_u = cstate.est_u.step(signals[1][1:], g.omega_G, g.zeta_f, dt)  # M_u Ω², the torque channels
         e_c = cstate.est_gyro.step(gyroscopic_acceleration(x.omega, nom), g.omega_G, g.zeta_f, dt)
         G_scale = lms_effectiveness(  # [Smeur, adaptive INDI]
             cstate.G_scale,
