@@ -76,7 +76,7 @@ class Controller:
         self.refused_commands = 0
         self.no_command = 0
         self.compute: list[float] = []
-        self.cpu: list[float] = []  # the node's CPU seconds (every thread) after each answered sample
+        self.cpu: tuple[float, float] | None = None  # the node's CPU seconds (every thread) at its first, last answer
         self.out_mono: list[float] = []
         self.mailbox: tuple[Any, dict[tuple[str, int], Any]] | None = None  # real time: the newest complete sample
         self.mail = threading.Condition()
@@ -167,7 +167,8 @@ class Controller:
             t0 = time.perf_counter()
             out = self.core.step(sample, q_ref)
             self.compute.append(time.perf_counter() - t0)
-            self.cpu.append(time.process_time())
+            now = time.process_time()
+            self.cpu = (now, now) if self.cpu is None else (self.cpu[0], now)
             self.pub_motor.publish(msgs.motor_msg(out, stamp))
             self.out_mono.append(time.monotonic())
         self.pub_setpoint.publish(msgs.setpoint_msg(out, stamp, frames.quat_from_matrix(out.R_c)))
@@ -194,10 +195,10 @@ class Controller:
     def cpu_per_period_ms(self) -> float:
         """The node's CPU time (every thread, ROS's included) per control period of wall time between its first
         and last answer [ms]."""
-        if len(self.cpu) < 2 or self.out_mono[-1] <= self.out_mono[0]:
+        if self.cpu is None or self.out_mono[-1] <= self.out_mono[0]:
             return float("nan")
         periods = (self.out_mono[-1] - self.out_mono[0]) / self.dt
-        return 1e3 * (self.cpu[-1] - self.cpu[0]) / periods
+        return 1e3 * (self.cpu[1] - self.cpu[0]) / periods
 
     def summary(self) -> dict[str, Any]:
         return {
