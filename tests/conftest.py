@@ -7,19 +7,27 @@ silenced (every other warning still shows, and tests that check the warning itse
 
 from __future__ import annotations
 
+import sys
+
+# PYTHONDONTWRITEBYTECODE (set by some sandboxes and CI images) also stops pytest from caching the assertion-
+# rewritten test modules, so every pytest-xdist worker re-parsed and rewrote all ~180 test files at each start:
+# 13 s of CPU per worker, a fifth of the fast tier (bench/README.md). The test session writes its bytecode caches
+# (``__pycache__/``, ignored by git) whatever the variable says; the modules imported before this line are not
+# affected.
+sys.dont_write_bytecode = False
+
+import os
 import warnings
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import jax
 import numpy as np
 import pytest
 
-import quadctl  # noqa: F401  (enables float64 before any array is made)
-from quadctl import sim
-from quadctl.errors import NonPhysicalInertiaWarning
-from quadctl.model import QuadrotorParams
+if TYPE_CHECKING:
+    from quadctl import sim
+    from quadctl.model import QuadrotorParams
 
 #: The shared quick reproduction's ``quick_report`` fixture (tests/experiments_quick.py).
 pytest_plugins = ("experiments_quick",)
@@ -31,6 +39,15 @@ SEED = 20240611
 #: each on one worker, so the fixture is built once. The tests that read the shared quick reproduction
 #: (``quick_report``) are one group too; every other test file is a group of its own.
 SHARED_FIXTURE_FOLDERS = ("campaign", "logs", "ros")
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Import quadctl (which enables float64 before any array is made) in every process that collects and runs
+    tests, but not in the pytest-xdist controller, which only hands them out: importing JAX there cost ~5 s of
+    every run's wall time before the workers started."""
+    workers = config.getoption("numprocesses", default=None)
+    if os.environ.get("PYTEST_XDIST_WORKER") or not workers:
+        import quadctl  # noqa: F401
 
 
 @pytest.hookimpl(tryfirst=True)  # before -m selects: the slow mark given here counts
@@ -52,6 +69,9 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
 
 def make_paper_params(I_zz: float = 0.1) -> QuadrotorParams:
     """Table-2 parameters with the (expected) triangle-inequality warning silenced."""
+    from quadctl.errors import NonPhysicalInertiaWarning
+    from quadctl.model import QuadrotorParams
+
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", category=NonPhysicalInertiaWarning)
         return QuadrotorParams.paper(I_zz=I_zz)
@@ -83,4 +103,8 @@ def rng() -> np.random.Generator:
 @pytest.fixture(scope="session")
 def rollout_jit() -> Callable[..., tuple[sim.Carry, dict[str, Any] | None]]:
     """``jax.jit(sim.rollout)`` shared by all tests so each distinct structure compiles once."""
+    import jax
+
+    from quadctl import sim
+
     return jax.jit(sim.rollout, static_argnames=("timing", "record"))

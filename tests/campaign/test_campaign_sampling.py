@@ -6,7 +6,6 @@ import math
 
 import numpy as np
 import pytest
-from scipy import stats
 
 from quadctl import so3
 from quadctl.campaign import build_chunk, build_vehicle, noise_seed, sample_parameters
@@ -43,6 +42,8 @@ def test_adding_a_parameter_leaves_the_others_unchanged(tiny, tiny_data, build_c
 
 
 def test_draws_stay_in_their_support(tiny) -> None:
+    from scipy import stats  # imported here: 1.6 s of every pytest-xdist worker's collection
+
     draws = [sample_parameters(tiny.spec, i) for i in range(300)]
     mass = np.array([d["mass_scale"] for d in draws])
     jxy = np.array([d["J_xy"] for d in draws])
@@ -58,6 +59,8 @@ def test_draws_stay_in_their_support(tiny) -> None:
 
 @pytest.mark.slow
 def test_uniform_so3_has_the_haar_angle_distribution(tiny_data, build_campaign) -> None:
+    from scipy import stats  # imported here: 1.6 s of every pytest-xdist worker's collection
+
     tiny_data["initial_attitude"] = {"kind": "uniform_so3"}
     tiny_data["scenario"] = "hover"
     for k in ("gust_scale", "gust_azimuth_deg"):

@@ -15,7 +15,6 @@ import numpy as np
 import pytest
 from estimation_streams import angle_error, initial_state, make_stream, run, run_jit
 from scipy.spatial.transform import Rotation
-from scipy.stats import chi2
 
 from quadctl.estimation.complementary import Complementary
 from quadctl.estimation.mekf import MEKF
@@ -73,6 +72,8 @@ def test_mekf_nees_inside_95_percent_chi2_bounds():
     noise model (initial error and bias drawn from P0, bias random walk, BMI088 densities), the 100-run mean NEES of
     the 6-dim error (δθ = log(R̂ᵀR), b − b̂) lies inside the two-sided 95 % χ²(600)/100 interval at ≥ 90 % of the
     periods, and its time average inside the interval too."""
+    from scipy.stats import chi2  # imported here: 1.6 s of every pytest-xdist worker's collection
+
     rng = np.random.default_rng(22)
     s_att, s_b, walk = 0.05, 0.005, 1e-4
     est = MEKF.make(accel_dyn=0.0, sigma_att0=s_att, sigma_bias0=s_b, bias_walk=walk)

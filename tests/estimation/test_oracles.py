@@ -24,7 +24,6 @@ from estimation_streams import (
     run_jit,
     tilt_yaw_error,
 )
-from filterpy.kalman import KalmanFilter
 from scipy.spatial.transform import Rotation
 
 from quadctl import so3
@@ -164,6 +163,8 @@ def filterpy_reference(st, sigma_p, q, delay):
     """filterpy.kalman.KalmanFilter on the same model: predict with the world acceleration R a − g e3 of IMU 0
     (body frame: its mount is identity), update with the fix *at the time it was measured*; the estimate at period
     k with latency d is the posterior at k − d predicted d periods ahead without updates."""
+    from filterpy.kalman import KalmanFilter  # here: it imports scipy.stats, 1.6 s of each worker's collection
+
     I3 = np.eye(3)
     kf = KalmanFilter(dim_x=6, dim_z=3, dim_u=3)
     kf.F = np.block([[I3, DT * I3], [0 * I3, I3]])
