@@ -22,11 +22,12 @@ All functions are NumPy, vectorised over leading axes.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from typing import Any
 
 import jax.numpy as jnp
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from quadctl import model
 from quadctl.errors import ConfigError
@@ -72,30 +73,71 @@ _T_FRD_FLU = np.diag([1.0, -1.0, -1.0])
 # --------------------------------------------------------------------------------------------------------------
 
 
+def _shepperd(r: Any) -> tuple[list[list[Any]], list[Any]]:
+    """Shepperd's four candidate quaternions (unnormalised, (w, x, y, z)) and their pivots, from the entries
+    ``r(i, j)`` of R (floats, or arrays of them): :func:`quadctl.so3.quat_from_matrix`'s formulas."""
+    tr = r(0, 0) + r(1, 1) + r(2, 2)
+    cands = [
+        [1 + tr, r(2, 1) - r(1, 2), r(0, 2) - r(2, 0), r(1, 0) - r(0, 1)],
+        [r(2, 1) - r(1, 2), 1 + 2 * r(0, 0) - tr, r(0, 1) + r(1, 0), r(0, 2) + r(2, 0)],
+        [r(0, 2) - r(2, 0), r(0, 1) + r(1, 0), 1 + 2 * r(1, 1) - tr, r(1, 2) + r(2, 1)],
+        [r(1, 0) - r(0, 1), r(0, 2) + r(2, 0), r(1, 2) + r(2, 1), 1 + 2 * r(2, 2) - tr],
+    ]
+    return cands, [tr, r(0, 0), r(1, 1), r(2, 2)]
+
+
 def quat_from_matrix(R: np.ndarray) -> np.ndarray:
-    """Unit quaternion (w, x, y, z), w ≥ 0, of rotation matrices (..., 3, 3): the quaternion of
-    :func:`quadctl.so3.quat_from_matrix`, computed with scipy in NumPy (no JAX compilation per log length)."""
+    """Unit quaternion (w, x, y, z), w ≥ 0, of rotation matrices (..., 3, 3): :func:`quadctl.so3.quat_from_matrix`
+    (Shepperd's method, the same candidates and pivot) in NumPy, so no JAX compilation per log length.
+
+    Not scipy's ``Rotation``: it took 0.3–0.5 ms for one matrix, 30 % of the ROS controller node's Python time per
+    period. One matrix (the nodes' case) is computed with Python floats, ~40 NumPy calls on 1-element arrays
+    costing ~0.2 ms; the same operations in the same order, so the same numbers as the array path."""
     R = np.asarray(R, dtype=float)
-    q = Rotation.from_matrix(R.reshape(-1, 3, 3)).as_quat(canonical=False)
-    q = q * np.where(q[:, 3:] < 0, -1.0, 1.0)
-    return xyzw_to_wxyz(q).reshape(*R.shape[:-2], 4)
+    if R.shape == (3, 3):
+        rows = R.tolist()
+        cands, pivots = _shepperd(lambda i, j: rows[i][j])
+        q = cands[max(range(4), key=pivots.__getitem__)]  # the first largest pivot, as np.argmax
+        norm = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+        sign = -1.0 if q[0] / norm < 0 else 1.0
+        return np.array([c / norm * sign for c in q])
+    m = R.reshape(-1, 3, 3)
+    cands, pivots = _shepperd(lambda i, j: m[:, i, j])
+    k = np.argmax(np.array(pivots), axis=0)
+    qs = np.array(cands)[k, :, np.arange(len(m))]  # (n, 4): each matrix's pivot candidate
+    qs = qs / np.sqrt(np.sum(qs * qs, axis=-1, keepdims=True))
+    qs = qs * np.where(qs[:, :1] < 0, -1.0, 1.0)
+    return qs.reshape(*R.shape[:-2], 4)
 
 
 def matrix_from_quat(q: np.ndarray) -> np.ndarray:
-    """Rotation matrices (..., 3, 3) of quaternions (w, x, y, z) (..., 4), normalised first, as
-    :func:`quadctl.so3.matrix_from_quat` (scipy, NumPy)."""
+    """Rotation matrices (..., 3, 3) of quaternions (w, x, y, z) (..., 4), normalised first:
+    :func:`quadctl.so3.matrix_from_quat` in NumPy."""
     q = np.asarray(q, dtype=float)
-    return Rotation.from_quat(wxyz_to_xyzw(q).reshape(-1, 4)).as_matrix().reshape(*q.shape[:-1], 3, 3)
+    q = q / np.sqrt(np.sum(q * q, axis=-1, keepdims=True))
+    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    M = np.array(  # (3, 3, ...): moved to the back below (np.array, not np.stack, as above)
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+    return np.moveaxis(M, (0, 1), (-2, -1))
+
+
+#: (w, x, y, z) → (x, y, z, w) and back, as indices (np.roll cost ~20 µs per quaternion, a fancy index ~1 µs)
+_TO_XYZW, _TO_WXYZ = [1, 2, 3, 0], [3, 0, 1, 2]
 
 
 def wxyz_to_xyzw(q: np.ndarray) -> np.ndarray:
     """Reorder quaternions (w, x, y, z) → (x, y, z, w)."""
-    return np.roll(np.asarray(q, dtype=float), -1, axis=-1)
+    return np.asarray(q, dtype=float)[..., _TO_XYZW]
 
 
 def xyzw_to_wxyz(q: np.ndarray) -> np.ndarray:
     """Reorder quaternions (x, y, z, w) → (w, x, y, z)."""
-    return np.roll(np.asarray(q, dtype=float), 1, axis=-1)
+    return np.asarray(q, dtype=float)[..., _TO_WXYZ]
 
 
 def to_ros_quaternion(R: np.ndarray) -> np.ndarray:

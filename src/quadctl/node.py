@@ -269,10 +269,19 @@ def _control_step(
     return cmd, cstate, est
 
 
-def _packed_step(packing: Packing, step: Callable[..., tuple[Command, Any, Any]], *args: Any) -> tuple[Array, Any, Any]:
-    """:func:`_control_step` with its command packed into one vector (:class:`Packing`)."""
-    cmd, cstate, est = step(*args)
-    return packing.pack(cmd), cstate, est
+def _packed_step(
+    command: Packing,
+    host_inputs: Packing,
+    step: Callable[..., tuple[Command, Any, Any]],
+    est: Any,
+    cstate: Any,
+    flat: Array,
+) -> tuple[Array, Any, Any]:
+    """:func:`_control_step` with its per-sample inputs (the readings, q_ref and the fixed point) arriving as one
+    vector and its command leaving as one (:class:`Packing`)."""
+    inputs, q_ref, point = host_inputs.unpack_device(flat)
+    cmd, cstate, est = step(est, cstate, inputs, q_ref, point)
+    return command.pack(cmd), cstate, est
 
 
 def _init_states(
@@ -291,10 +300,12 @@ def _init_states(
 
 @dataclass(frozen=True)
 class Packing:
-    """A pytree of arrays as one flat float vector: packed on the device inside the compiled step, unpacked with
-    NumPy on the host. A node's period then costs one transfer each way instead of one per leaf (the controller's
-    command with its internals has ~20 leaves; each transfer is a round trip through JAX's dispatch, bench/).
-    Integer and boolean leaves travel exactly (their values are far below 2^24)."""
+    """A pytree of arrays as one flat float vector, both ways: results packed on the device inside the compiled
+    step (:meth:`pack`) and unpacked with NumPy on the host (:meth:`unpack`), inputs packed on the host
+    (:meth:`pack_host`) and unpacked inside the step (:meth:`unpack_device`). A node's period then costs one
+    transfer each way instead of one per leaf (the controller's command with its internals has ~20 leaves, its
+    inputs 9; each NumPy argument of a compiled call cost ~40 µs of dispatch, bench/README.md). Integer and boolean
+    leaves travel exactly (their values are far below 2^24)."""
 
     treedef: Any
     shapes: tuple[tuple[int, ...], ...]
@@ -317,6 +328,18 @@ class Packing:
         leaves = jax.tree_util.tree_leaves(tree)
         dtype = jnp.result_type(float)
         return jnp.concatenate([jnp.ravel(a).astype(dtype) for a in leaves])
+
+    def pack_host(self, tree: Any) -> np.ndarray:
+        """The leaves raveled and concatenated with NumPy (on the host, before the call)."""
+        return np.concatenate([np.ravel(a).astype(float) for a in jax.tree_util.tree_leaves(tree)])
+
+    def unpack_device(self, flat: Array) -> Any:
+        """The tree back inside a compiled function, each leaf of its original shape and dtype."""
+        leaves = [
+            flat[a:b].reshape(shape).astype(dtype)
+            for (a, b), shape, dtype in zip(self.spans, self.shapes, self.dtypes, strict=True)
+        ]
+        return jax.tree_util.tree_unflatten(self.treedef, leaves)
 
     def unpack(self, flat: np.ndarray) -> Any:
         """The tree back, with NumPy leaves of the original shapes and dtypes (float leaves are read-only views of
@@ -404,7 +427,8 @@ class ControllerCore:
         states = self._states(warm, level)
         shapes = jax.eval_shape(step, *states, self._inputs(warm), level, self.point)
         self._command = Packing.of(shapes[0])
-        self._step = jax.jit(functools.partial(_packed_step, self._command, step))
+        self._host_inputs = Packing.of((self._inputs(warm), level, self.point))
+        self._step = jax.jit(functools.partial(_packed_step, self._command, self._host_inputs, step))
         cmd, _, _ = self._compiled(self._inputs(warm), level, *states)
         safe = safe_command(controller.nominal, cmd.internals)
         self._last = self._output(0.0, safe, held=True)
@@ -447,7 +471,7 @@ class ControllerCore:
 
     def _compiled(self, inputs: tuple[Any, ...], q_ref: Any, est: Any, cstate: Any) -> tuple[Command, Any, Any]:
         """The step: the command on the host (NumPy leaves, one transfer), the new states on the device."""
-        flat, cstate, est = self._step(est, cstate, inputs, q_ref, self.point)
+        flat, cstate, est = self._step(est, cstate, self._host_inputs.pack_host((inputs, q_ref, self.point)))
         return self._command.unpack(np.asarray(flat)), cstate, est
 
     def _output(self, t: float, host: Command, held: bool) -> MotorOutput:

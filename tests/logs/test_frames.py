@@ -133,3 +133,29 @@ def test_numpy_quaternions_equal_so3s(q: tuple[float, float, float, float]) -> N
     np.testing.assert_allclose(
         frames.matrix_from_quat(qq), np.asarray(so3.matrix_from_quat(jnp.asarray(qq))), atol=1e-12
     )
+
+
+def test_one_matrix_takes_the_same_numbers_as_a_stack() -> None:
+    """quat_from_matrix computes one matrix with Python floats (the ROS nodes' case, ~10× faster than NumPy on
+    one-element arrays) and a stack with NumPy: bit for bit the same quaternions, on random rotations and on the
+    half turns, where each of the four pivots is chosen."""
+    rng = np.random.default_rng(7)
+    axes = rng.normal(size=(400, 3))
+    angles = rng.uniform(0, np.pi, 400)
+    q = np.concatenate(
+        [np.cos(angles / 2)[:, None], np.sin(angles / 2)[:, None] * axes / np.linalg.norm(axes, axis=1, keepdims=True)],
+        axis=1,
+    )
+    Rs = np.concatenate(
+        [
+            frames.matrix_from_quat(q),
+            np.diag([1.0, -1, -1])[None],
+            np.diag([-1.0, 1, -1])[None],
+            np.diag([-1.0, -1, 1])[None],
+            np.eye(3)[None],
+        ]
+    )
+    stacked = frames.quat_from_matrix(Rs)
+    one_by_one = np.array([frames.quat_from_matrix(R) for R in Rs])
+    assert np.array_equal(stacked, one_by_one)
+    assert {int(np.argmax(np.abs(qi))) for qi in stacked[-4:]} == {0, 1, 2, 3}  # every pivot taken

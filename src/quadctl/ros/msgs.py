@@ -10,7 +10,9 @@ Importing this module makes ROS importable first (:func:`quadctl.ros.require_ros
 
 from __future__ import annotations
 
+import functools
 import json
+import math
 from typing import Any
 
 import numpy as np
@@ -213,15 +215,20 @@ def setpoint_msg(out: MotorOutput, stamp: rospy.Time, q_c: np.ndarray) -> Quater
 def internals_msg(out: MotorOutput, stamp: rospy.Time) -> JointState:
     """u and the controller's internals, flattened by name (``key`` or ``key[i]``), plus ``held`` (1: refused
     input, last safe output); a stamped named array that PlotJuggler plots by name."""
-    names: list[str] = [f"u[{i}]" for i in range(4)]
-    values: list[float] = [float(v) for v in out.u]
-    for key, arr in out.internals.items():
-        flat = np.ravel(arr)
-        names += [key] if np.ndim(arr) == 0 else [f"{key}[{i}]" for i in range(flat.size)]
-        values += [float(v) for v in flat]
-    names.append("held")
-    values.append(float(out.held))
-    return JointState(header=header(stamp), name=names, position=values, velocity=[], effort=[])
+    layout = tuple((key, np.shape(arr)) for key, arr in out.internals.items())
+    flat = [np.ravel(out.u), *(np.ravel(arr) for arr in out.internals.values()), [out.held]]
+    values = np.concatenate(flat).astype(float).tolist()
+    return JointState(header=header(stamp), name=list(_internal_names(layout)), position=values, velocity=[], effort=[])
+
+
+@functools.lru_cache(maxsize=16)
+def _internal_names(layout: tuple[tuple[str, tuple[int, ...]], ...]) -> tuple[str, ...]:
+    """The names of :func:`internals_msg`'s values for internals of this (key, shape) layout (fixed per
+    controller: built once, not every period)."""
+    names = [f"u[{i}]" for i in range(4)]
+    for key, shape in layout:
+        names += [key] if not shape else [f"{key}[{i}]" for i in range(math.prod(shape))]
+    return (*names, "held")
 
 
 def json_msg(data: dict[str, Any]) -> String:
