@@ -155,13 +155,15 @@ def test_the_mission_section_and_its_sentence_follow_the_numbers(quick_report: R
 
 @pytest.mark.slow
 def test_gains_files_are_the_default_gains_of_the_noisy_check_too(quick_report: Reproduction, tmp_path: Path) -> None:
-    """With ``--gains`` for a controller, its "default" on the noisy check flies that file, as on the mission."""
+    """With ``--gains`` for a controller, its "default" on the noisy check flies that file, as on the mission.
+    Only the PID and Lee (the control: no file) are flown again, with their shipped tuned files: 6 runs, not 19."""
     from quadctl.controllers.gains_file import read_gains, write_gains
     from quadctl.experiments.tuned import run_tuned_mission
 
     path = write_gains(tmp_path / "pid.toml", "pid", {"K_att": [6.0, 6.0, 3.0]})
     gains = {"pid": read_gains(path, "pid")}
-    tm = run_tuned_mission(quick_report.mission, quick_report.seed, quick=True, gains=gains)
+    files = load_tuned(["pid", "lee"], scenario=MISSION_TUNING_SCENARIO)
+    tm = run_tuned_mission(quick_report.mission, quick_report.seed, quick=True, files=files, gains=gains)
     sc = load_scenario("paper-mission").with_options(duration=MISSION_QUICK, seed=quick_report.seed)
     noisy = dataclasses.replace(sc, plant=dataclasses.replace(sc.plant, sensors=noise_check_sensors()))
     flown = run_entry(noisy, Entry("x", "pid", "x", dict(gains["pid"].gains)))

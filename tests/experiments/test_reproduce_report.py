@@ -18,7 +18,7 @@ from experiments_quick import QUICK_SEED, quick_report_dir
 import quadctl
 from quadctl.cli import EXIT_ERROR, main
 from quadctl.experiments import common
-from quadctl.experiments.report import Reproduction, reproduce
+from quadctl.experiments.report import Reproduction
 from quadctl.experiments.table4 import TABLE4_CASES
 
 pytestmark = pytest.mark.filterwarnings("ignore::quadctl.errors.NonPhysicalInertiaWarning")
@@ -120,30 +120,19 @@ def test_csv_tables(quick_report: Reproduction) -> None:
 
 
 @pytest.mark.slow
-def test_deterministic(tmp_path: Path, tmp_path_factory: pytest.TempPathFactory) -> None:
-    """Table 4 (paper-style, fair, tuned and its estimated twin) run again with the same seed, in another process
-    (another pytest-xdist worker, while the shared quick reproduction runs), writes byte-identical tables and
-    figures. One experiment, not the whole reproduction a second time: every experiment runs through the same
-    ``simulate`` and writers, and the second run was 190 s of the suite's time on 2 cores."""
-    again = reproduce(tmp_path, seed=QUICK_SEED, only="table4", quick=True, progress=False)
-    first = quick_report_dir(tmp_path_factory)
-    assert first != tmp_path and again.completed
-    names = sorted(n for n in os.listdir(tmp_path) if n.startswith("table4_"))
-    assert len(names) == 6  # four tables, two figures
-    for name in names:
-        assert (tmp_path / name).read_bytes() == (first / name).read_bytes(), name
-    # the estimated twin's rows of Table 4 (the shared file also has the mission's)
-    rows = lambda d: [r for r in (d / "estimated_loop.csv").read_text().splitlines()[1:] if r.startswith("table4")]  # noqa: E731
-    assert rows(tmp_path) and rows(tmp_path) == rows(first)
-
-
-@pytest.mark.slow
-def test_cli_reproduce_only(quick_report: Reproduction, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_cli_reproduce_only_is_deterministic(
+    tmp_path: Path, tmp_path_factory: pytest.TempPathFactory, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``quadctl reproduce --quick --only table4`` writes Table 4's files only, and, run again with the same seed in
+    another process (another pytest-xdist worker, while the shared quick reproduction runs), byte-identical tables
+    and figures: Table 4 paper-style, fair, tuned and its estimated twin. One experiment, not the whole reproduction
+    a second time: every experiment runs through the same ``simulate`` and writers, and the second run was 190 s of
+    the suite's time on 2 cores. (The command-line run and the determinism check were two tests that flew Table 4
+    twice more; one run serves both.)"""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        code = main(
-            ["reproduce", "--quick", "--only", "table4", "--seed", "0", "--out", str(tmp_path), "--no-progress"]
-        )
+        args = ["reproduce", "--quick", "--only", "table4", "--seed", str(QUICK_SEED), "--no-progress"]
+        code = main([*args, "--out", str(tmp_path)])
     assert code == 0
     out = capsys.readouterr().out
     assert "Table 4, fair (matched bandwidth)" in out and "Reading: " in out and "Mission" not in out
@@ -159,10 +148,17 @@ def test_cli_reproduce_only(quick_report: Reproduction, tmp_path: Path, capsys: 
             "estimated_loop.csv",  # only Table 4's estimated twin
         ]
     )
+    first = quick_report_dir(tmp_path_factory)
+    assert first != tmp_path
+    names = sorted(n for n in os.listdir(tmp_path) if n.startswith("table4_"))
+    assert len(names) == 6  # four tables, two figures
+    for name in names:
+        assert (tmp_path / name).read_bytes() == (first / name).read_bytes(), name
     twin = (tmp_path / "estimated_loop.csv").read_text(encoding="utf-8").splitlines()
     assert twin[0].startswith("experiment,") and {row.split(",")[0] for row in twin[1:]} == {"table4"}
-    for name in ("table4_fair.csv", "table4_runs.csv"):  # same numbers as the full quick reproduction
-        assert (tmp_path / name).read_bytes() == (quick_report.out / name).read_bytes()
+    # the estimated twin's rows of Table 4 (the shared file also has the mission's)
+    rows = lambda d: [r for r in (d / "estimated_loop.csv").read_text().splitlines()[1:] if r.startswith("table4")]  # noqa: E731
+    assert rows(tmp_path) and rows(tmp_path) == rows(first)
 
 
 def test_cli_reproduce_rejects_unknown_experiment(capsys: pytest.CaptureFixture[str]) -> None:
