@@ -8,6 +8,7 @@ R_c = I), ``internals["input_valid"] = 0`` and the controller state unchanged; u
 
 from __future__ import annotations
 
+import functools
 import itertools
 from dataclasses import replace
 from typing import Any
@@ -31,10 +32,9 @@ from _reliability import (
     position_reference,
     rot,
 )
-from jax import Array
 
 from quadctl import model, so3
-from quadctl.controllers.base import REFERENCE_FIELDS_USED, safe_command
+from quadctl.controllers.base import REFERENCE_FIELDS_USED, Command, safe_command
 from quadctl.model import State
 from quadctl.trajectory import Reference
 
@@ -64,14 +64,16 @@ def _reference(mode: str) -> Reference:
     return replace(ref, a=jnp.array([0.1, 0.0, 0.0]))
 
 
-def _spoil(a: Any, how: int) -> Array:
-    """A non-finite version of ``a``: all NaN (how = 0), one entry +inf (1), one entry −inf or NaN (2)."""
-    a = jnp.asarray(a)
+def _spoil(a: Any, how: int) -> np.ndarray:
+    """A non-finite version of ``a``: all NaN (how = 0), one entry +inf (1), one entry −inf or NaN (2). NumPy, not
+    JAX: an eager ``.at[].set`` cost ~7 ms, most of a 32-pattern test."""
+    a = np.array(a, dtype=float)  # a copy
     if how == 0:
-        return jnp.full_like(a, jnp.nan)
+        return np.full_like(a, np.nan)
     flat = a.reshape(-1)
     i = flat.size // 2
-    return flat.at[i].set(jnp.inf if how == 1 else (-jnp.inf if i % 2 else jnp.nan)).reshape(a.shape)
+    flat[i] = np.inf if how == 1 else (-np.inf if i % 2 else np.nan)
+    return flat.reshape(a.shape)
 
 
 def _tree_equal(a: Any, b: Any) -> bool:
@@ -83,6 +85,12 @@ def _all_finite(tree: Any) -> bool:
     return all(bool(np.all(np.isfinite(np.asarray(leaf)))) for leaf in jax.tree_util.tree_leaves(tree))
 
 
+@functools.cache
+def _safe() -> Command:
+    """The safe command of the nominal plant (built once: ~2 ms each, for every invalid pattern)."""
+    return safe_command(nominal(), {})
+
+
 def _check_pattern(name: str, x: State, ref: Reference, expect_valid: bool, clean: tuple[Any, Any], st: Any) -> None:
     cmd, new = jitted_update(name)(x, ref, st, DT)
     assert _all_finite(cmd) and _all_finite(new), "a non-finite value left the controller"
@@ -92,7 +100,7 @@ def _check_pattern(name: str, x: State, ref: Reference, expect_valid: bool, clea
         # a NaN in a field the mode does not use is "not set": the command is the one without it
         assert _tree_equal(cmd, clean[0]) and _tree_equal(new, clean[1])
     else:
-        safe = safe_command(nominal(), {})
+        safe = _safe()
         np.testing.assert_array_equal(cmd.omega_cmd, safe.omega_cmd)
         np.testing.assert_array_equal(cmd.u, safe.u)
         np.testing.assert_array_equal(cmd.R_c, np.eye(3))
