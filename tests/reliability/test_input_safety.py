@@ -66,7 +66,7 @@ def _reference(mode: str) -> Reference:
 
 def _spoil(a: Any, how: int) -> np.ndarray:
     """A non-finite version of ``a``: all NaN (how = 0), one entry +inf (1), one entry −inf or NaN (2). NumPy, not
-    JAX: an eager ``.at[].set`` cost ~7 ms, most of a 32-pattern test."""
+    JAX: no eager JAX program per shape (each is traced and read from the cache on its first call in a process)."""
     a = np.array(a, dtype=float)  # a copy
     if how == 0:
         return np.full_like(a, np.nan)
