@@ -126,7 +126,7 @@ def matrix_from_quat(q: np.ndarray) -> np.ndarray:
     return np.moveaxis(M, (0, 1), (-2, -1))
 
 
-#: (w, x, y, z) → (x, y, z, w) and back, as indices (np.roll cost ~20 µs per quaternion, a fancy index ~1 µs)
+#: (w, x, y, z) → (x, y, z, w) and back, as indices (on this VM np.roll cost ~23 µs per quaternion, the index ~8)
 _TO_XYZW, _TO_WXYZ = [1, 2, 3, 0], [3, 0, 1, 2]
 
 

@@ -425,11 +425,12 @@ class ControllerCore:
         n = self.n_imu
         warm = Sample(0.0, level, np.zeros((n, 3)), np.tile([0.0, 0.0, 9.81], (n, 1)), np.zeros((n, 3)), np.zeros(4))
         states = self._states(warm, level)
-        shapes = jax.eval_shape(step, *states, self._inputs(warm), level, self.point)
+        inputs = self._inputs(warm)
+        shapes = jax.eval_shape(step, *states, inputs, level, self.point)
         self._command = Packing.of(shapes[0])
-        self._host_inputs = Packing.of((self._inputs(warm), level, self.point))
+        self._host_inputs = Packing.of((inputs, level, self.point))
         self._step = jax.jit(functools.partial(_packed_step, self._command, self._host_inputs, step))
-        cmd, _, _ = self._compiled(self._inputs(warm), level, *states)
+        cmd, _, _ = self._compiled(inputs, level, *states)
         safe = safe_command(controller.nominal, cmd.internals)
         self._last = self._output(0.0, safe, held=True)
 
