@@ -39,3 +39,18 @@ def test_imu_messages_round_trip_a_reading(ros, scenario):
     else:
         assert np.all(np.isnan(back.q)) and imus[0].orientation_covariance[0] == msgs.NO_DATA
         assert [m.header.frame_id for m in imus] == list(names)
+
+
+def test_real_time_ground_station_sends_each_change_and_its_hold_is_the_schedule(ros):
+    from quadctl.node import schedule
+    from quadctl.ros.ground_station_node import changes
+
+    sc = build_scenario(GraphSettings(duration=30.0))
+    q = schedule(sc, sc.timing.n_steps)
+    sent = changes(q)
+    assert sent[0] == 0 and len(sent) < len(q) // 100  # the paper's schedule is piecewise constant
+    held = np.array([q[sent[np.searchsorted(sent, k, side="right") - 1]] for k in range(len(q))])
+    np.testing.assert_array_equal(held, q)  # the newest command sent is the one in effect, at every sample
+    smooth = np.random.default_rng(0).normal(size=(50, 4))
+    assert changes(smooth) == list(range(50))
+    assert changes(np.ones((5, 4))) == [0]

@@ -15,6 +15,11 @@ import sys
 #: controller, ground station) beside the roscore and the recorder contend for the cores and delay the step
 #: (bench/bench_ros_realtime.py: the deadline misses, docs/ros.md). Set before any quadctl module starts JAX.
 NODE_XLA_FLAGS = ("--xla_cpu_multi_thread_eigen=false",)
+#: JAX options of every node process. Synchronous dispatch: a compiled step runs on the calling thread instead of
+#: being handed to a worker thread that the caller then waits for; one controller step took 820 → 450 µs of CPU
+#: and one physics period of the rig 500 → 175 µs (one process, both settings alternated; bench/README.md). A node
+#: waits for every step's result at once, so asynchronous dispatch had nothing to overlap.
+NODE_JAX_OPTIONS = {"jax_cpu_enable_async_dispatch": False}
 
 NODES = {
     "testbed": "quadctl.ros.testbed_node",
@@ -31,6 +36,10 @@ def main(argv: list[str] | None = None) -> int:
     sys.argv = [f"quadctl-{args[0]}", *args[1:]]
     flags = os.environ.get("XLA_FLAGS", "").split()
     os.environ["XLA_FLAGS"] = " ".join([*flags, *(f for f in NODE_XLA_FLAGS if f not in flags)])
+    import jax
+
+    for name, value in NODE_JAX_OPTIONS.items():
+        jax.config.update(name, value)
     importlib.import_module(NODES[args[0]]).main()
     return 0
 

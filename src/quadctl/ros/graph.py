@@ -34,6 +34,10 @@ __all__ = ["NODES", "STOP_GRACE", "Graph", "GraphError", "free_port"]
 
 #: The graph's nodes, in start order.
 NODES = ("ground_station", "controller", "testbed")
+#: Niceness of the processes off the control loop's path (IMU → controller → motor command): they yield the cores
+#: to the testbed and the controller when all want one. The recorder costs ~2.3 ms of CPU per 10 ms period at
+#: 100 Hz (a wake-up per message on this VM); the ground station sends one command per change (real time).
+NICE = {"recorder": 19, "ground_station": 10}
 #: Seconds between SIGINT and SIGKILL when stopping a child.
 STOP_GRACE = 10.0
 #: Seconds to wait for a roscore to come up.
@@ -169,9 +173,10 @@ class Graph:
         if old is not None and old.poll() is None:
             raise GraphError(f"{name} is still running (pid {old.pid})")
         log = open(self.workdir / f"{name}.log", "ab")  # noqa: SIM115  (closed with the process)
+        nice = NICE.get(name, 0)
         try:
             self.procs[name] = subprocess.Popen(
-                args,
+                ["nice", "-n", str(nice), *args] if nice else args,
                 env=self.env,
                 stdout=log,
                 stderr=subprocess.STDOUT,

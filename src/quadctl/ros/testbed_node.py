@@ -145,11 +145,11 @@ class Testbed:
         for i, name in enumerate(self.imus):
             self.pub_mag[i].publish(msgs.mag_msg(r, i, name, st))
         self.pub_joints.publish(msgs.joints_msg(r, st))
-        self.pub_truth.publish(msgs.truth_msg(r, st))
         if k in self.corrupt:
             rospy.logwarn(f"testbed: fault injection, NaN {self.imus[0]} message at t = {r.t:.3f} s")
         for i, name in enumerate(self.imus):
             self.pub_imu[i].publish(msgs.imu_msg(r, i, name, st, corrupt=i == 0 and k in self.corrupt))
+        self.pub_truth.publish(msgs.truth_msg(r, st))  # last: only the recorder reads it
 
     def barrier(self) -> None:
         """Wait for the controller and the ground station (ready and connected) and the recorder before the first

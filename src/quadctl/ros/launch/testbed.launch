@@ -24,13 +24,15 @@
     <param name="record" value="$(arg record)"/>
   </group>
 
-  <node pkg="quadctl" type="quadctl_node" name="ground_station" args="ground_station" output="screen"/>
+  <!-- the ground station and the recorder are niced: off the control loop's path (quadctl.ros.graph.NICE) -->
+  <node pkg="quadctl" type="quadctl_node" name="ground_station" args="ground_station" output="screen"
+        launch-prefix="nice -n 10"/>
   <node pkg="quadctl" type="quadctl_node" name="controller" args="controller" output="screen"/>
   <!-- the run ends when the testbed has flown the duration -->
   <node pkg="quadctl" type="quadctl_node" name="testbed" args="testbed" output="screen" required="true"/>
   <!-- the topics of quadctl.ros.msgs.recorded() for both shipped testbed scenarios (paper-testbed: /imu0, /imu1;
        paper-testbed-noisy-truth: /imu); a suite with more IMUs adds /imuN/data and /imuN/mag -->
-  <node if="$(arg record)" pkg="rosbag" type="record" name="recorder" output="screen"
+  <node if="$(arg record)" pkg="rosbag" type="record" name="recorder" output="screen" launch-prefix="nice -n 19"
         args="--lz4 -O $(arg bag) /imu0/data /imu0/mag /imu1/data /imu1/mag /imu/data /imu/mag
               /joint_states /testbed/truth /testbed/info /motor_command /controller/attitude_setpoint
               /controller/internals /controller/info /ground_station/attitude_command /ground_station/info"/>
