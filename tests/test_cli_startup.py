@@ -59,3 +59,17 @@ def test_help_and_version_of_every_sub_command_import_no_heavy_library() -> None
         assert call in report["calls"], report["calls"]
     imported = {call: mods for call, mods in report["heavy"].items() if mods}
     assert not imported, f"heavy packages imported by the parser (after each step): {imported}"
+
+
+def test_a_simulation_set_up_imports_no_scipy() -> None:
+    """Building the scenarios with sensor suites (mounting, misalignment, attitude bias) takes frames' NumPy
+    rotations, not scipy's ``Rotation``: importing ``scipy.spatial`` cost every simulating process ~0.7 s."""
+    probe = (
+        "import sys, warnings; warnings.simplefilter('ignore'); import quadctl.sim; "
+        "from quadctl.scenarios import list_scenarios, load_scenario; [load_scenario(n) for n in list_scenarios()]; "
+        "print(sorted(m for m in sys.modules if m.split('.')[0] == 'scipy'))"
+    )
+    env = {**os.environ, "PYTHONPATH": SRC + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    proc = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "[]", proc.stdout

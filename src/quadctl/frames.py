@@ -29,7 +29,7 @@ from typing import Any
 import jax.numpy as jnp
 import numpy as np
 
-from quadctl import model
+from quadctl import model, so3
 from quadctl.errors import ConfigError
 
 __all__ = [
@@ -124,6 +124,34 @@ def matrix_from_quat(q: np.ndarray) -> np.ndarray:
         ]
     )
     return np.moveaxis(M, (0, 1), (-2, -1))
+
+
+def matrix_from_rotvec(w: np.ndarray) -> np.ndarray:
+    """Rotation matrices (..., 3, 3) of rotation vectors ``w`` (..., 3) [rad]: :func:`quadctl.so3.exp` (Rodrigues,
+    the same series below :data:`quadctl.so3.SMALL_ANGLE`) in NumPy, for the set-up of a scenario's sensors
+    (mounting, misalignment, attitude bias) without eager JAX programs or SciPy's ``Rotation`` (importing
+    ``scipy.spatial`` cost every process ~0.7 s, bench/README.md)."""
+    w = np.asarray(w, dtype=float)
+    theta2 = np.sum(w * w, axis=-1)
+    small = theta2 < so3.SMALL_ANGLE**2
+    t = np.sqrt(np.where(small, 1.0, theta2))
+    A = np.where(small, 1.0 - theta2 / 6.0, np.sin(t) / t)[..., None, None]
+    B = np.where(small, 0.5 - theta2 / 24.0, (1.0 - np.cos(t)) / (t * t))[..., None, None]
+    W = _hat(w)
+    return np.eye(3) + A * W + B * (W @ W)
+
+
+def matrix_from_euler_zyx(phi: Any, theta: Any, psi: Any) -> np.ndarray:
+    """R = Rz(ψ) Ry(θ) Rx(φ) from roll φ, pitch θ, yaw ψ [rad]: :func:`quadctl.so3.from_euler_zyx` in NumPy."""
+    axes = np.eye(3)
+    return matrix_from_rotvec(psi * axes[2]) @ matrix_from_rotvec(theta * axes[1]) @ matrix_from_rotvec(phi * axes[0])
+
+
+def _hat(w: np.ndarray) -> np.ndarray:
+    """The skew matrices (..., 3, 3) of vectors (..., 3): :func:`quadctl.so3.hat` in NumPy."""
+    x, y, z = w[..., 0], w[..., 1], w[..., 2]
+    o = np.zeros_like(x)
+    return np.moveaxis(np.array([[o, -z, y], [z, o, -x], [-y, x, o]]), (0, 1), (-2, -1))
 
 
 #: (w, x, y, z) → (x, y, z, w) and back, as indices (on this VM np.roll cost ~23 µs per quaternion, the index ~8)

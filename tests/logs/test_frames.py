@@ -159,3 +159,20 @@ def test_one_matrix_takes_the_same_numbers_as_a_stack() -> None:
     one_by_one = np.array([frames.quat_from_matrix(R) for R in Rs])
     assert np.array_equal(stacked, one_by_one)
     assert {int(np.argmax(np.abs(qi))) for qi in stacked[-4:]} == {0, 1, 2, 3}  # every pivot taken
+
+
+def test_numpy_rotation_vectors_and_euler_angles_are_so3s_and_scipys() -> None:
+    """The sensors' set-up builds mounting, misalignment and attitude-bias matrices with frames' NumPy maps: the
+    formulas of quadctl.so3 (exp, from_euler_zyx; compiled, XLA may fuse them into other roundings) and scipy's
+    ``Rotation`` (the independent oracle, and what the set-up used before), to rounding, at every scale of angle
+    (the series branch below so3.SMALL_ANGLE included)."""
+    rng = np.random.default_rng(3)
+    w = rng.normal(size=(600, 3)) * rng.choice([1e-9, 1e-5, 1e-3, 0.1, 1.0, 3.0], size=(600, 1))
+    mine = frames.matrix_from_rotvec(w)
+    np.testing.assert_allclose(mine, np.asarray(jax.jit(so3.exp)(w)), rtol=0, atol=4e-15)  # a few ulps of 1
+    np.testing.assert_allclose(mine, Rotation.from_rotvec(w).as_matrix(), rtol=0, atol=4e-15)
+    rpy = rng.uniform(-np.pi, np.pi, size=(100, 3))
+    mine = np.array([frames.matrix_from_euler_zyx(*a) for a in rpy])
+    theirs = np.asarray(jax.jit(so3.from_euler_zyx)(rpy[:, 0], rpy[:, 1], rpy[:, 2]))
+    np.testing.assert_allclose(mine, theirs, rtol=0, atol=4e-15)  # a few ulps of 1
+    np.testing.assert_allclose(mine, Rotation.from_euler("ZYX", rpy[:, ::-1]).as_matrix(), rtol=0, atol=4e-15)

@@ -22,8 +22,8 @@ from dataclasses import dataclass
 import jax.numpy as jnp
 import numpy as np
 from jax import Array
-from scipy.spatial.transform import Rotation
 
+from quadctl import frames
 from quadctl._jax import pytree_dataclass, static
 from quadctl.errors import ConfigError, require
 from quadctl.sensors.presets import PARTS, TriadSpec
@@ -154,7 +154,7 @@ def _triad_arrays(specs: list[TriadSpec], control_dt: float, field: str) -> dict
 
 def _misaligned(scale: np.ndarray, mis_deg: np.ndarray) -> np.ndarray:
     """M = (I + diag(s)) R_misᵀ: the sensor's axes rotated by the small rotation vector ``mis_deg``."""
-    return (np.eye(3) + np.diag(scale)) @ Rotation.from_rotvec(np.radians(mis_deg)).as_matrix().T
+    return (np.eye(3) + np.diag(scale)) @ frames.matrix_from_rotvec(np.radians(mis_deg)).T
 
 
 def _triad(arrs: dict[str, np.ndarray], bias: np.ndarray, M: np.ndarray) -> Triad:
@@ -211,11 +211,7 @@ def make_imus(specs: Sequence[IMUSpec], control_dt: float, field: Array | None =
         )
         mag.append(part.mag if part.mag is not None else PARTS["ideal"].mag)
         has_mag.append(want_mag)
-        Rm.append(
-            Rotation.from_euler(
-                "ZYX", np.radians(_vec(s.rotation_deg, f"{name}.rotation_deg", "deg"))[::-1]
-            ).as_matrix()
-        )
+        Rm.append(frames.matrix_from_euler_zyx(*np.radians(_vec(s.rotation_deg, f"{name}.rotation_deg", "deg"))))
         rm.append(_vec(s.lever_arm, f"{name}.lever_arm", "m"))
         biases["a"].append(_vec(s.accel_bias, f"{name}.accel_bias", "m/s²"))
         biases["g"].append(_vec(s.gyro_bias, f"{name}.gyro_bias", "rad/s"))

@@ -16,9 +16,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import Array
-from scipy.spatial.transform import Rotation
 
-from quadctl import so3
+from quadctl import frames, so3
 from quadctl._jax import pytree_dataclass, static
 from quadctl.errors import require
 from quadctl.model import State
@@ -110,7 +109,7 @@ class Sensors:
             gyro_bias=f(vecs["gyro_bias"]),
             bias_p=f(vecs["bias_p"]),
             bias_v=f(vecs["bias_v"]),
-            R_bias=f(Rotation.from_rotvec(vecs["bias_R"]).as_matrix()),  # NumPy: no eager JAX compiles
+            R_bias=f(frames.matrix_from_rotvec(vecs["bias_R"])),  # NumPy: no eager JAX compiles
             noisy=noisy,
             biased=biased,
         )
