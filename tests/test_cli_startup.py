@@ -14,6 +14,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 SRC = str(Path(__file__).resolve().parents[1] / "src")
 #: Top-level packages that ``--help`` must not import (each costs 0.2–3 s of start-up).
 HEAVY = ("jax", "jaxlib", "pydantic", "dask", "distributed", "scipy", "matplotlib", "optuna", "pandas", "pyarrow")
@@ -61,6 +63,7 @@ def test_help_and_version_of_every_sub_command_import_no_heavy_library() -> None
     assert not imported, f"heavy packages imported by the parser (after each step): {imported}"
 
 
+@pytest.mark.slow
 def test_a_simulation_set_up_imports_no_scipy() -> None:
     """Building the scenarios with sensor suites (mounting, misalignment, attitude bias) takes frames' NumPy
     rotations, not scipy's ``Rotation``: importing ``scipy.spatial`` cost every simulating process ~0.7 s."""
