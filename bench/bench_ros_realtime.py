@@ -16,15 +16,41 @@ from __future__ import annotations
 import argparse
 import os
 import tempfile
+import threading
 import time
 
+import jax
+
 from quadctl.node import ControllerCore, GimbalRig, schedule
+from quadctl.ros.__main__ import NODE_JAX_OPTIONS
 from quadctl.ros.cli import fly_graph, format_summary
 from quadctl.ros.defaults import DEFAULT_SCENARIO
 from quadctl.ros.setup import GraphSettings, build_controller, build_scenario, esc_for
 
 #: The issue's target: fraction of missed deadlines at 100 Hz over 30 s.
 TARGET_MISS_FRACTION = 0.01
+#: /proc/stat's CPU columns (Linux), in order.
+CPU_COLUMNS = ("user", "nice", "system", "idle", "iowait", "irq", "softirq", "steal")
+
+
+def cpu_times() -> list[int] | None:
+    """The machine's CPU time per /proc/stat column (:data:`CPU_COLUMNS`, clock ticks), or None off Linux."""
+    try:
+        with open("/proc/stat") as fh:
+            return [int(v) for v in fh.readline().split()[1 : 1 + len(CPU_COLUMNS)]]
+    except (OSError, ValueError):
+        return None
+
+
+def cpu_shares(before: list[int] | None, after: list[int] | None) -> dict[str, float]:
+    """Each column's share of the machine's CPU time between two :func:`cpu_times` readings. ``steal`` is the
+    time the hypervisor ran something else while this VM wanted its cores: deadlines it costs are not the
+    graph's."""
+    if before is None or after is None:
+        return {}
+    d = [b - a for a, b in zip(before, after, strict=True)]
+    total = sum(d) or 1
+    return {name: v / total for name, v in zip(CPU_COLUMNS, d, strict=True)}
 
 
 def in_process_period_s(s: GraphSettings, n: int = 300, warm: int = 20) -> dict[str, float]:
@@ -65,11 +91,33 @@ def main() -> None:
         scenario=a.scenario, controller=a.controller, duration=a.duration, rate=a.rate, realtime=True, record=True
     )
     print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at start")
+    for name, value in NODE_JAX_OPTIONS.items():  # the baseline runs its steps as the nodes do
+        jax.config.update(name, value)
     split = in_process_period_s(s)
     base = split["period"]
+    samples: list[tuple[float, list[int] | None]] = []
+    done = threading.Event()
+
+    def sample_cpu() -> None:
+        while not done.wait(0.5):
+            samples.append((time.time(), cpu_times()))
+
+    sampler = threading.Thread(target=sample_cpu, daemon=True)
+    sampler.start()
     with tempfile.TemporaryDirectory(prefix="bench-ros-") as tmp:
         run = fly_graph(s, tmp)
+    done.set()
+    sampler.join()
+    t0 = float(run.testbed.get("t0", 0.0))  # wall time of the first sample
+    window = [c for t, c in samples if t0 <= t <= t0 + a.duration]
+    shares = cpu_shares(window[0], window[-1]) if len(window) >= 2 else {}
     print(format_summary(run))
+    if shares:
+        print(
+            "machine CPU while the testbed ran (/proc/stat): "
+            + ", ".join(f"{k} {100 * v:.1f} %" for k, v in shares.items() if k in ("user", "nice", "system", "idle"))
+            + f"; stolen by the host {100 * shares['steal']:.2f} %"
+        )
     tm = run.testbed["timing"]
     lat = tm["latency"]["p50"] * 1e-3
     budget = 1.0 / a.rate
