@@ -152,6 +152,7 @@ def realtime(ros, tmp_path_factory):
     glitch = [NAN_AT + i * dt for i in range(NAN_PERIODS)]
     with Graph(s, wd, testbed_params={"corrupt_imu_at": glitch}) as g:
         g.wait_log("testbed", "real time")
+        niceness = {name: os.getpriority(os.PRIO_PROCESS, p.pid) for name, p in g.procs.items() if p.poll() is None}
         g.wait_log("controller", "input valid again")  # the NaN sample was refused, the next one flown
         time.sleep(KILL_AFTER)
         t_kill = time.time()
@@ -170,7 +171,23 @@ def realtime(ros, tmp_path_factory):
         "t_kill": t_kill - testbed["t0"],  # plant time of the kill
         "settings": s,
         "graph": g,
+        "niceness": niceness,
     }
+
+
+def test_real_time_graph_runs_its_side_processes_niced_and_commands_on_change(realtime):
+    """The recorder and the ground station yield the cores to the control loop (graph.NICE), and the ground
+    station's commands, sent only when the orientation changes, still give the bag the whole schedule."""
+    from quadctl import frames
+    from quadctl.node import schedule
+    from quadctl.ros.graph import NICE
+
+    base = os.getpriority(os.PRIO_PROCESS, 0)
+    want = {name: min(19, base + NICE.get(name, 0)) for name in ("recorder", "ground_station", "controller", "testbed")}
+    assert {name: realtime["niceness"][name] for name in want} == want
+    res = realtime["result"]
+    q = schedule(build_scenario(realtime["settings"]), len(res.t))
+    np.testing.assert_allclose(res.R_ref, frames.matrix_from_quat(q), rtol=0, atol=1e-12)
 
 
 def test_realtime_prints_its_timing_summary(realtime):
