@@ -16,6 +16,7 @@ import sys
 # affected.
 sys.dont_write_bytecode = False
 
+import gc
 import os
 import warnings
 from collections.abc import Callable
@@ -48,6 +49,15 @@ def pytest_configure(config: pytest.Config) -> None:
     workers = config.getoption("numprocesses", default=None)
     if os.environ.get("PYTEST_XDIST_WORKER") or not workers:
         import quadctl  # noqa: F401
+
+
+def pytest_collection_finish(session: pytest.Session) -> None:
+    """Freeze what collection built (JAX, quadctl, SciPy: ~300,000 objects) out of the garbage collector's reach:
+    every full collection during the tests, and pytest's five at the session's end (its unraisable-exception
+    check), then scans only what the tests made. Those five took 2.2–2.5 s per worker; frozen, 1.0–1.1 s. The fast
+    tier, two alternating pairs: 65.2 / 65.4 → 60.9 / 59.5 s (bench/README.md)."""
+    gc.collect()
+    gc.freeze()
 
 
 @pytest.hookimpl(tryfirst=True)  # before -m selects: the slow mark given here counts
