@@ -19,10 +19,8 @@ import tempfile
 import threading
 import time
 
-import jax
-
 from quadctl.node import ControllerCore, GimbalRig, schedule
-from quadctl.ros.__main__ import NODE_JAX_OPTIONS
+from quadctl.ros.__main__ import use_node_jax_options
 from quadctl.ros.cli import fly_graph, format_summary
 from quadctl.ros.defaults import DEFAULT_SCENARIO
 from quadctl.ros.setup import GraphSettings, build_controller, build_scenario, esc_for
@@ -91,8 +89,7 @@ def main() -> None:
         scenario=a.scenario, controller=a.controller, duration=a.duration, rate=a.rate, realtime=True, record=True
     )
     print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at start")
-    for name, value in NODE_JAX_OPTIONS.items():  # the baseline runs its steps as the nodes do
-        jax.config.update(name, value)
+    use_node_jax_options()  # the baseline runs its steps as the nodes do
     split = in_process_period_s(s)
     base = split["period"]
     samples: list[tuple[float, list[int] | None]] = []

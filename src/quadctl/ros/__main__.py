@@ -36,12 +36,17 @@ def main(argv: list[str] | None = None) -> int:
     sys.argv = [f"quadctl-{args[0]}", *args[1:]]
     flags = os.environ.get("XLA_FLAGS", "").split()
     os.environ["XLA_FLAGS"] = " ".join([*flags, *(f for f in NODE_XLA_FLAGS if f not in flags)])
+    use_node_jax_options()
+    importlib.import_module(NODES[args[0]]).main()
+    return 0
+
+
+def use_node_jax_options() -> None:
+    """Set :data:`NODE_JAX_OPTIONS` in this process (the nodes, and a benchmark that runs their steps in process)."""
     import jax
 
     for name, value in NODE_JAX_OPTIONS.items():
         jax.config.update(name, value)
-    importlib.import_module(NODES[args[0]]).main()
-    return 0
 
 
 if __name__ == "__main__":
