@@ -54,7 +54,9 @@ def _run(out: Path) -> Reproduction:
 
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", category=NonPhysicalInertiaWarning)
-        return reproduce(out, seed=QUICK_SEED, quick=True, progress=False)
+        # the two groups of runs side by side on any machine: the command-line test flies Table 4 in turn
+        # (--workers 1) and compares its files with these
+        return reproduce(out, seed=QUICK_SEED, quick=True, progress=False, workers=2)
 
 
 def quick_reproduction(tmp_path_factory: pytest.TempPathFactory) -> Reproduction:

@@ -96,6 +96,7 @@ CASES = [
     (["reproduce", "--out", "{afile}"], "--out = '{afile}': is an existing file"),
     (["reproduce", "--out", "{under}"], "lies under"),
     (["reproduce", "--seed", "-2", "--out", "{new}"], "--seed = -2"),
+    (["reproduce", "--workers", "0", "--out", "{new}"], "--workers = 0: must be ≥ 1"),
     (["reproduce", "--gains", "{latin1}", "--out", "{new}"], "not UTF-8 text at byte 14"),
     ([*C, "--out", "{afile}"], "--out = '{afile}': is an existing file"),
     ([*C, "--workers", "0"], "--workers = 0: must be ≥ 1"),

@@ -172,6 +172,12 @@ def build_parser() -> argparse.ArgumentParser:
         default="mcap",
         help="format of the --log files (default: %(default)s)",
     )
+    p.add_argument(
+        "--workers",
+        type=int,
+        metavar="N",
+        help="threads flying the experiments side by side (default: all cores; 1: in turn; same files either way)",
+    )
     p.add_argument("--no-progress", action="store_true", help="never show the progress bar")
     p.set_defaults(func=cmd_reproduce)
 
@@ -274,12 +280,19 @@ def cmd_reproduce(args: argparse.Namespace, out: TextIO) -> int:
 
     require_out_dir(args.out, "--out")
     require_seed(args.seed)
+    require_count(args.workers, "--workers")
     suffix = f".{args.log_format}"
     if args.log is not None:
         logs.check_path(args.log, "--log", directory=True, suffix=suffix)
     with logs.recording(directory=args.log, suffix=suffix) if args.log is not None else contextlib.nullcontext() as rec:
         rep = reproduce(
-            args.out, seed=args.seed, only=args.only, quick=args.quick, progress=not args.no_progress, gains=args.gains
+            args.out,
+            seed=args.seed,
+            only=args.only,
+            quick=args.quick,
+            progress=not args.no_progress,
+            gains=args.gains,
+            workers=args.workers,
         )
     print(summary_text(rep), file=out)
     if rec is not None:

@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 import codecs
+import threading
 import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 
 class QuadctlError(Exception):
@@ -35,6 +39,20 @@ class NonPhysicalInertiaWarning(UserWarning):
 
 
 warnings.filterwarnings("once", category=NonPhysicalInertiaWarning)
+
+#: Held by :func:`catching_warnings`: Python's ``warnings.catch_warnings`` swaps process-wide state, so two threads
+#: inside it at once restore each other's filters (and a recording block swallows the other thread's warnings).
+_WARNINGS_LOCK = threading.RLock()
+
+
+@contextmanager
+def catching_warnings(**kwargs: Any) -> Iterator[Any]:
+    """``warnings.catch_warnings(**kwargs)`` for a short block that threads flying side by side may enter
+    (:func:`quadctl.experiments.common.side_by_side`): one thread at a time, so each block restores the filters it
+    found. Not for a block that waits on those threads (the command line's, the reproduction's): it would hold
+    them up."""
+    with _WARNINGS_LOCK, warnings.catch_warnings(**kwargs) as caught:
+        yield caught
 
 
 def require(cond: bool, field: str, value: object, allowed: str) -> None:

@@ -30,7 +30,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from quadctl import batch, so3
-from quadctl.errors import ConfigError
+from quadctl.errors import ConfigError, catching_warnings
 from quadctl.model import State
 from quadctl.sim import ExitStatus
 
@@ -87,7 +87,7 @@ class RoaResult:
     def median_time(self) -> np.ndarray:
         """Median time to converge [s] over the converged axes, (controller, angle, rate) (NaN: none)."""
         t = np.where(self.converged, self.t_converge, np.nan)
-        with warnings.catch_warnings():
+        with catching_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
             return np.nanmedian(t, axis=2)
 
@@ -253,7 +253,7 @@ def _hold_scenario(scenario: str | Path, duration: float) -> Any:
     data = sc.spec.model_dump()
     data["duration"] = float(duration)
     data["trajectory"]["amplitude_deg"] = (0.0, 0.0, 0.0)
-    with warnings.catch_warnings():
+    with catching_warnings():
         warnings.simplefilter("ignore")
         return compile_scenario(validate(data, sc.name), sc.source)
 

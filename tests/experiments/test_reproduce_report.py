@@ -128,10 +128,21 @@ def test_cli_reproduce_only_is_deterministic(
     and figures: Table 4 paper-style, fair, tuned and its estimated twin. One experiment, not the whole reproduction
     a second time: every experiment runs through the same ``simulate`` and writers, and the second run was 190 s of
     the suite's time on 2 cores. (The command-line run and the determinism check were two tests that flew Table 4
-    twice more; one run serves both.)"""
+    twice more; one run serves both.) This run flies in turn (``--workers 1``), the shared one with the mission's
+    runs on a second thread beside Table 4's: equal files also say the threads change nothing."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        args = ["reproduce", "--quick", "--only", "table4", "--seed", str(QUICK_SEED), "--no-progress"]
+        args = [
+            "reproduce",
+            "--quick",
+            "--only",
+            "table4",
+            "--seed",
+            str(QUICK_SEED),
+            "--no-progress",
+            "--workers",
+            "1",
+        ]
         code = main([*args, "--out", str(tmp_path)])
     assert code == 0
     out = capsys.readouterr().out

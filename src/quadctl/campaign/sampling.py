@@ -27,7 +27,7 @@ import numpy as np
 
 from quadctl import model, sim, so3
 from quadctl.campaign.spec import Campaign, CampaignSpec
-from quadctl.errors import ConfigError
+from quadctl.errors import ConfigError, catching_warnings
 from quadctl.model import State
 from quadctl.sensors import Sensors
 
@@ -104,7 +104,7 @@ def build_vehicle(campaign: Campaign, params: dict[str, Any], index: int = -1) -
     tru = sc.spec.plant.true
     g = params.get
     try:
-        with warnings.catch_warnings():  # the scenario's load already reported the nominal inertia
+        with catching_warnings():  # the scenario's load already reported the nominal inertia
             warnings.simplefilter("ignore")
             true = sc.nominal.perturbed(
                 mass_scale=g("mass_scale", tru.mass_scale),

@@ -75,7 +75,7 @@ from pydantic import (
 
 from quadctl._pydantic import NAME_PATTERN, more_problems, problem
 from quadctl.controllers.gains_file import read_gains
-from quadctl.errors import ConfigError, read_user_text
+from quadctl.errors import ConfigError, catching_warnings, read_user_text
 from quadctl.model import MIXER_MODES
 
 __all__ = [
@@ -570,7 +570,7 @@ def campaign_from_plan(plan: dict[str, Any]) -> Campaign:
         from quadctl.scenarios.schema import validate
 
         spec = CampaignSpec.model_validate(plan["spec"])
-        with warnings.catch_warnings():  # the client already showed the scenario's warnings
+        with catching_warnings():  # the client already showed the scenario's warnings
             warnings.simplefilter("ignore")
             scenario = compile_scenario(validate(plan["scenario"], plan["scenario"]["name"]))
         _PLAN_CACHE[key] = _build(spec, scenario, plan["overrides"], None)
@@ -677,7 +677,7 @@ def _with_sensing(scenario: Any, picked: dict[str, str]) -> Any:
         data["sensors"]["imu"] = [{**e, "part": picked["imu_part"]} for e in data["sensors"]["imu"]]
     if "estimator" in picked:
         switch_estimator(data, picked["estimator"])
-    with warnings.catch_warnings():  # the scenario's load already reported its warnings
+    with catching_warnings():  # the scenario's load already reported its warnings
         warnings.simplefilter("ignore")
         return compile_scenario(validate(data, scenario.name))
 

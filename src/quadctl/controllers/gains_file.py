@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from quadctl.controllers.gains import gain_facts
-from quadctl.errors import ConfigError, NonPhysicalInertiaWarning, read_user_text
+from quadctl.errors import ConfigError, NonPhysicalInertiaWarning, catching_warnings, read_user_text
 from quadctl.io import write_atomic
 from quadctl.model import QuadrotorParams
 
@@ -72,7 +72,7 @@ def _nominal(nominal: QuadrotorParams | None) -> QuadrotorParams:
     """``nominal``, or the paper's parameters (only the shapes of the default gains are used)."""
     if nominal is not None:
         return nominal
-    with warnings.catch_warnings():
+    with catching_warnings():
         warnings.simplefilter("ignore", NonPhysicalInertiaWarning)
         return QuadrotorParams.paper()
 

@@ -10,8 +10,11 @@ it belongs to) flown on one or more scenarios; each run is reduced at once to it
 
 from __future__ import annotations
 
+import contextvars
 import dataclasses
+import os
 import platform
+import threading
 import time
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
@@ -35,6 +38,7 @@ __all__ = [
     "EXPERIMENTS",
     "MATCHED_RULE",
     "PROGRESS_DELAY_S",
+    "CancelledError",
     "Entry",
     "RunBar",
     "RunTimes",
@@ -43,6 +47,7 @@ __all__ = [
     "eta_s",
     "result_path",
     "run_entry",
+    "side_by_side",
     "simulate",
     "software_versions",
 ]
@@ -280,14 +285,20 @@ def eta_s(done: RunTimes, runs_left: int, compiles_left: int) -> float | None:
     return runs_left * done.run_s / done.runs + max(compiles_left, 0) * per_compile
 
 
+class CancelledError(Exception):
+    """A job of :func:`side_by_side` stops at its next run because another job failed."""
+
+
 class RunBar:
     """A tqdm bar over the runs of a reproduction (stderr); ``enabled=False`` makes it silent.
 
     ``compiles``: how many programs the runs will compile (:func:`quadctl.experiments.report.programs`); the time
-    left is :func:`eta_s`, from the compile and execution times measured so far (JAX's monitoring events).
+    left is :func:`eta_s`, from the compile and execution times measured so far (JAX's monitoring events), shared
+    by ``workers`` threads flying side by side (:func:`side_by_side`). Each thread's run and compile time are its
+    own; :meth:`cancel` makes every later :meth:`start` raise :class:`CancelledError`.
     """
 
-    def __init__(self, total: int, enabled: bool = True, compiles: int = 0) -> None:
+    def __init__(self, total: int, enabled: bool = True, compiles: int = 0, workers: int = 1) -> None:
         import jax.monitoring
 
         self._bar = tqdm(
@@ -298,37 +309,53 @@ class RunBar:
             bar_format="{desc}: {n}/{total} runs |{bar}| [{elapsed} elapsed{postfix}]",
         )
         self.compiles = compiles
+        self.workers = max(1, workers)
         self.times = RunTimes()
-        self._compile_s = 0.0  # compile time seen since the bar was made
-        self._start: tuple[float, float] | None = None
-        self._what = ""
+        self._lock = threading.Lock()
+        self._cancelled = threading.Event()
+        self._compile_s: dict[int, float] = {}  # per thread: compile time seen since the bar was made
+        self._start: dict[int, tuple[float, float]] = {}  # per thread: the run in progress
+        self._what: dict[int, str] = {}
         self._listener = self._event if enabled else None
         if self._listener is not None:
             jax.monitoring.register_event_duration_secs_listener(self._listener)
 
     def _event(self, event: str, duration: float, **_: Any) -> None:
-        if event.startswith(COMPILE_EVENTS):
-            self._compile_s += duration
+        if event.startswith(COMPILE_EVENTS):  # JAX reports a compile on the thread that compiled
+            me = threading.get_ident()
+            with self._lock:
+                self._compile_s[me] = self._compile_s.get(me, 0.0) + duration
 
     def _show(self) -> None:
         left = eta_s(self.times, self._bar.total - self.times.runs, self.compiles - self.times.compiles)
-        parts = ([] if left is None else [f"about {tqdm.format_interval(left)} left"]) + [self._what]
+        left = None if left is None else left / self.workers
+        parts = ([] if left is None else [f"about {tqdm.format_interval(left)} left"]) + list(self._what.values())
         self._bar.set_postfix_str(", ".join(p for p in parts if p), refresh=False)  # tqdm puts ", " before it
 
     def start(self, what: str) -> None:
-        """Show which run is in progress."""
-        self._what = what
-        self._start = (time.perf_counter(), self._compile_s)
-        self._show()
+        """Show which run is in progress (raises :class:`CancelledError` after :meth:`cancel`)."""
+        if self._cancelled.is_set():
+            raise CancelledError(what)
+        me = threading.get_ident()
+        with self._lock:
+            self._what[me] = what
+            self._start[me] = (time.perf_counter(), self._compile_s.get(me, 0.0))
+            self._show()
 
     def done(self) -> None:
         """One run finished."""
-        if self._start is not None:
-            t0, c0 = self._start
-            self.times = self.times.add(time.perf_counter() - t0, self._compile_s - c0)
-            self._start = None
-        self._show()
-        self._bar.update(1)
+        me = threading.get_ident()
+        with self._lock:
+            if me in self._start:
+                t0, c0 = self._start.pop(me)
+                self.times = self.times.add(time.perf_counter() - t0, self._compile_s.get(me, 0.0) - c0)
+            self._what.pop(me, None)
+            self._show()
+            self._bar.update(1)
+
+    def cancel(self) -> None:
+        """Stop every thread's flights at their next :meth:`start`."""
+        self._cancelled.set()
 
     def close(self) -> None:
         if self._listener is not None:
@@ -336,9 +363,70 @@ class RunBar:
 
             jax.monitoring.unregister_event_duration_listener(self._listener)
             self._listener = None
-        self._what = ""
+        self._what.clear()
         self._bar.set_postfix_str("", refresh=False)
         self._bar.close()
+
+
+def available_cores() -> int:
+    """The cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+def side_by_side(
+    jobs: Sequence[Callable[[], Any]], workers: int | None = None, on_error: Callable[[], None] = lambda: None
+) -> list[Any]:
+    """Run independent ``jobs`` on up to ``workers`` threads (default: :func:`available_cores`) and return their
+    results in order. Each thread runs in a copy of the caller's context, so a :func:`quadctl.logs.recording`
+    sees its runs. One worker (or one job) runs them in turn on this thread.
+
+    XLA compiles and executes with the GIL released, and one program's compile keeps ~1.2 of 2 cores busy: a
+    cold quick Table 4 and testbed took 113 s in turn and 76 s side by side (bench/README). Results do not depend
+    on the order: every run is a pure function of its inputs.
+
+    A job that raises calls ``on_error`` (:meth:`RunBar.cancel` stops the others at their next run) and its
+    exception is raised here once every thread has stopped; so is an interrupt of the waiting thread (the workers
+    are daemons: an exiting interpreter does not wait for them).
+    """
+    n = min(len(jobs), workers or available_cores())
+    if n <= 1:
+        return [job() for job in jobs]
+    results: list[Any] = [None] * len(jobs)
+    errors: list[BaseException | None] = [None] * len(jobs)
+    todo = iter(range(len(jobs)))
+    take = threading.Lock()
+
+    def work() -> None:
+        while True:
+            with take:
+                i = next(todo, None)
+            if i is None:
+                return
+            try:
+                results[i] = jobs[i]()
+            except BaseException as exc:  # handed to the waiting thread
+                errors[i] = exc
+                on_error()
+
+    threads = [
+        threading.Thread(target=contextvars.copy_context().run, args=(work,), name=f"quadctl-job-{k}", daemon=True)
+        for k in range(n)
+    ]
+    for t in threads:
+        t.start()
+    try:
+        for t in threads:
+            t.join()
+    except BaseException:
+        on_error()
+        raise
+    failed = [e for e in errors if e is not None]
+    if failed:
+        raise next((e for e in failed if not isinstance(e, CancelledError)), failed[0])
+    return results
 
 
 def software_versions() -> dict[str, str]:

@@ -92,6 +92,10 @@ class EstimatedExperiment:
     rows: tuple[EstimatedRow, ...]
     testbed: tuple[EstimatorRun, ...]
 
+    def merged(self, other: EstimatedExperiment) -> EstimatedExperiment:
+        """These rows and runs, then ``other``'s (the twins flown by another group of runs)."""
+        return EstimatedExperiment(rows=self.rows + other.rows, testbed=self.testbed + other.testbed)
+
     @property
     def completed(self) -> bool:
         return all(r.status == "COMPLETED" for r in self.rows) and all(r.status == "COMPLETED" for r in self.testbed)

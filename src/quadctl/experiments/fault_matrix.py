@@ -13,8 +13,8 @@ import math
 import sys
 import warnings
 from collections.abc import Callable, Sequence
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
+from functools import partial
 from typing import Any
 
 import jax.numpy as jnp
@@ -23,7 +23,8 @@ import numpy as np
 from quadctl import batch, model, sim
 from quadctl.controllers.registry import make_controller
 from quadctl.disturbances import Gusts, Impacts, StepWind
-from quadctl.errors import NonPhysicalInertiaWarning
+from quadctl.errors import NonPhysicalInertiaWarning, catching_warnings
+from quadctl.experiments.common import side_by_side
 from quadctl.faults import Faults, PayloadChange, RotorFaults, SensorFaults
 from quadctl.io import write_atomic
 from quadctl.model import QuadrotorParams, State
@@ -228,7 +229,7 @@ def classify(status: int, final_err: float, base_final: float) -> str:
 
 def _matrix_setup() -> tuple[QuadrotorParams, Any, Any, Any, State]:
     """(nominal paper vehicle, its plant with drag, the mission segment, the timing, the start state)."""
-    with warnings.catch_warnings():
+    with catching_warnings():
         warnings.filterwarnings("ignore", category=NonPhysicalInertiaWarning)
         params = QuadrotorParams.paper()
     plant = sim.Plant.ideal(params)
@@ -275,8 +276,7 @@ def fault_matrix(controllers: Sequence[str] = ("adsc", "lee", "pid"), seed: int 
         return batch.run_batch(batch.broadcast(ctrl, n), stacked, traj, x0s, np.full(n, seed), timing, phases)
 
     # one compilation per controller dominates the cost: compile them side by side (XLA releases the GIL)
-    with ThreadPoolExecutor(max_workers=len(controllers)) as pool:
-        results = list(pool.map(run, controllers))
+    results = side_by_side([partial(run, name) for name in controllers], workers=len(controllers))
     out: list[MatrixEntry] = []
     for name, res in zip(controllers, results, strict=True):
         max_p = res.metrics["max_p"][:, :, 3]

@@ -23,11 +23,13 @@ import numpy as np
 
 from quadctl.controllers.gains_file import GainsFile
 from quadctl.controllers.gains_file import read_gains_files as read_many
-from quadctl.errors import NonPhysicalInertiaWarning
+from quadctl.errors import ConfigError, NonPhysicalInertiaWarning, catching_warnings
 from quadctl.experiments import table4 as t4
 from quadctl.experiments.common import (
     EXPERIMENTS,
     RunBar,
+    available_cores,
+    side_by_side,
 )
 from quadctl.experiments.estimated import ESTIMATED_KEYS, TESTBED_ESTIMATORS, run_estimated
 from quadctl.experiments.mission import MISSION_ENTRIES, run_mission
@@ -90,7 +92,7 @@ def flown_controllers(experiments: Sequence[str] = EXPERIMENTS) -> dict[str, lis
         elif name == "table4":
             entries = TABLE4_ENTRIES
         else:
-            with warnings.catch_warnings():
+            with catching_warnings():
                 warnings.filterwarnings("ignore", category=NonPhysicalInertiaWarning)
                 entries = default_entries(load_scenario(TESTBED_SCENARIO))
         out[name] = list(dict.fromkeys(e.controller for e in entries))
@@ -144,6 +146,7 @@ def reproduce(
     quick: bool = False,
     progress: bool = True,
     gains: Sequence[str | Path | GainsFile] = (),
+    workers: int | None = None,
 ) -> Reproduction:
     """Run the paper's experiments (all, or ``only`` one of :data:`EXPERIMENTS`) and write the report.
 
@@ -153,7 +156,12 @@ def reproduce(
     contents and SHA-256. The mission and Table 4 are also flown with the shipped equal-budget tuned gains of each
     (:mod:`quadctl.experiments.tuned`). Writes into ``out``: the PNG figures, the CSV tables and ``report.html``
     (last). Returns what was done.
+
+    ``workers``: threads flying the two groups of runs side by side (the mission's; Table 4's and the testbed's),
+    default :func:`available_cores`; 1 flies everything in turn. The files are the same either way.
     """
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise ConfigError("workers", workers, "must be an integer ≥ 1")
     if only is not None and only not in EXPERIMENTS:
         raise ValueError(f"unknown experiment {only!r}; one of {', '.join(EXPERIMENTS)}")
     t_start = time.perf_counter()
@@ -168,16 +176,32 @@ def reproduce(
     with warnings.catch_warnings():
         # the paper's I_zz = 0.1 violates the triangle inequality; every shipped scenario keeps it (spec §1.6)
         warnings.filterwarnings("ignore", category=NonPhysicalInertiaWarning)
-        bar = RunBar(sum(n_runs[k] for k in todo), enabled=progress, compiles=programs(todo) if progress else 0)
+        bar = RunBar(
+            sum(n_runs[k] for k in todo),
+            enabled=progress,
+            compiles=programs(todo) if progress else 0,
+            workers=min(2, workers or available_cores()),
+        )
         try:
-            mission = run_mission(seed, quick, bar, gains=files_in) if "mission" in todo else None
-            tuned_mission = (
-                run_tuned_mission(mission, seed, quick, bar, gains=files_in) if mission is not None else None
+
+            def position() -> tuple[Any, ...]:  # the mission, its tuned twin and its estimated twins
+                mission = run_mission(seed, quick, bar, gains=files_in) if "mission" in todo else None
+                tuned_mission = (
+                    run_tuned_mission(mission, seed, quick, bar, gains=files_in) if mission is not None else None
+                )
+                return mission, tuned_mission, run_estimated(mission, None, None, seed, quick, bar)
+
+            def attitude() -> tuple[Any, ...]:  # Table 4, its tuned twin, the testbed and their estimated twins
+                table = t4.run_table4(seed, quick, bar, gains=files_in) if "table4" in todo else None
+                tuned = run_tuned_table4(table, seed, quick, bar) if table is not None else None
+                testbed = run_testbed(seed, quick, bar, gains=files_in) if "testbed" in todo else None
+                return table, tuned, testbed, run_estimated(None, table, testbed, seed, quick, bar)
+
+            # the two groups share no program: side by side, one compiles while the other compiles or flies
+            (mission, tuned_mission, est_p), (table, tuned, testbed, est_a) = side_by_side(
+                [position, attitude], workers, on_error=bar.cancel
             )
-            table = t4.run_table4(seed, quick, bar, gains=files_in) if "table4" in todo else None
-            tuned = run_tuned_table4(table, seed, quick, bar) if table is not None else None
-            testbed = run_testbed(seed, quick, bar, gains=files_in) if "testbed" in todo else None
-            estimated = run_estimated(mission, table, testbed, seed, quick, bar)
+            estimated = est_p.merged(est_a)
         finally:
             bar.close()
     rep = Reproduction(

@@ -18,6 +18,7 @@ from __future__ import annotations
 import contextvars
 import os
 import tempfile
+import threading
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -167,6 +168,7 @@ class Recording:
 
 _RECORDING: contextvars.ContextVar[Recording | None] = contextvars.ContextVar("quadctl_log_recording", default=None)
 _LABEL: contextvars.ContextVar[str | None] = contextvars.ContextVar("quadctl_log_label", default=None)
+_NAMING = threading.Lock()
 
 
 @contextmanager
@@ -209,6 +211,7 @@ def record_run(result: Any, scenario: Any, overrides: dict[str, Any] | None = No
     if rec is None:
         return None
     label = _LABEL.get() or result.controller
-    path = write(rec.target(result.scenario, label), result, scenario, label=label, overrides=overrides)
-    rec.written.append(path)
-    return path
+    with _NAMING:  # runs flown side by side (experiments.common.side_by_side) take their file names one at a time
+        path = rec.target(result.scenario, label)
+        rec.written.append(path)
+    return write(path, result, scenario, label=label, overrides=overrides)

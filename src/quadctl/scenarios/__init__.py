@@ -82,7 +82,7 @@ import numpy as np
 
 from quadctl import errors, model, sim, so3
 from quadctl.disturbances import Disturbances, Gusts, Impacts, StepWind, TorqueDisturbance, Turbulence
-from quadctl.errors import ConfigError, read_user_text
+from quadctl.errors import ConfigError, catching_warnings, read_user_text
 from quadctl.faults import Faults, PayloadChange, RotorFaults, SensorFaults
 from quadctl.model import QuadrotorParams, State
 from quadctl.scenarios.schema import (
@@ -170,7 +170,7 @@ class Scenario:
             data["duration"] = duration
         if seed is not None:
             data["sim"]["seed"] = seed
-        with warnings.catch_warnings():  # the same plant as before: its warnings were given at load time
+        with catching_warnings():  # the same plant as before: its warnings were given at load time
             warnings.simplefilter("ignore")
             return compile_scenario(validate(data, self.name), self.source)
 
@@ -270,7 +270,7 @@ def _routed(
     """Re-raise a :class:`ConfigError` as a :class:`ScenarioError` (field renamed) and re-issue warnings
     with the scenario name, except those ``skip`` accepts. Yields the list of warnings seen (filled on exit)."""
     seen: list[warnings.WarningMessage] = []
-    with warnings.catch_warnings(record=True) as caught:
+    with catching_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
             yield seen
