@@ -8,7 +8,6 @@ import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
 
 
 class QuadctlError(Exception):
@@ -46,12 +45,12 @@ _WARNINGS_LOCK = threading.RLock()
 
 
 @contextmanager
-def catching_warnings(**kwargs: Any) -> Iterator[Any]:
-    """``warnings.catch_warnings(**kwargs)`` for a short block that threads flying side by side may enter
+def catching_warnings(record: bool = False) -> Iterator[list[warnings.WarningMessage] | None]:
+    """``warnings.catch_warnings(record=record)`` for a short block that threads flying side by side may enter
     (:func:`quadctl.experiments.common.side_by_side`): one thread at a time, so each block restores the filters it
     found. Not for a block that waits on those threads (the command line's, the reproduction's): it would hold
     them up."""
-    with _WARNINGS_LOCK, warnings.catch_warnings(**kwargs) as caught:
+    with _WARNINGS_LOCK, warnings.catch_warnings(record=record) as caught:
         yield caught
 
 
