@@ -149,3 +149,46 @@ def test_cache_writes_are_atomic(tmp_path, monkeypatch) -> None:
     with pytest.raises(OSError, match="disk full"):
         cache.put("k2", b"torn")
     assert cache.get("k2") is None and sorted(p.name for p in tmp_path.iterdir()) == ["k1-cache"]
+
+
+def test_host_array_compiles_nothing_and_is_strongly_typed() -> None:
+    """``jnp.asarray`` of host data compiles a small program per shape and dtype in a new process (JAX 0.10);
+    ``host_array`` copies it to the device instead, with the dtype asked for and no weak type."""
+    import jax.monitoring
+    import numpy as np
+
+    from quadctl._jax import host_array
+
+    compiles: list[str] = []
+
+    def seen(event: str, duration: float, **_: object) -> None:
+        if event.startswith("/jax/core/compile/"):
+            compiles.append(event)
+
+    jax.monitoring.register_event_duration_secs_listener(seen)
+    try:
+        shapes = [(7, 11, 13), (0, 5), (17,)]  # shapes no other test makes, so jnp.asarray would compile
+        made = [host_array(np.arange(np.prod(s), dtype=float).reshape(s)) for s in shapes]
+        flags = host_array([True, False, True], dtype=bool)
+        count = host_array(3, dtype=jnp.int32)
+        scalar = host_array(1.5)
+        made_here = list(compiles)
+        (made[0] * 2.0).block_until_ready()  # an eager operation does compile: the listener sees it
+    finally:
+        jax.monitoring.unregister_event_duration_listener(seen)
+    assert made_here == [] and compiles
+    assert [a.shape for a in made] == shapes and all(a.dtype == jnp.result_type(float) for a in made)
+    assert np.array_equal(np.asarray(made[0]), np.arange(7 * 11 * 13, dtype=float).reshape(7, 11, 13))
+    assert flags.dtype == bool and count.dtype == jnp.int32 and int(count) == 3
+    assert scalar.shape == () and not scalar.weak_type and float(scalar) == 1.5
+
+
+@pytest.mark.parametrize("seed", [0, 1, 7, 12345678, 2**31, 2**32 - 1])
+def test_host_key_is_prngkey(seed: int) -> None:
+    """``sim.run``'s key, made on the host, is ``jax.random.PRNGKey(seed)`` bit for bit."""
+    import numpy as np
+
+    from quadctl.sim import host_key
+
+    mine, theirs = np.asarray(host_key(seed)), np.asarray(jax.random.PRNGKey(seed))
+    assert mine.dtype == theirs.dtype and np.array_equal(mine, theirs)

@@ -23,6 +23,7 @@ from typing import Any, TypeVar
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 _CONFIGURED = False
 
@@ -173,6 +174,14 @@ def align(trees: Sequence[T]) -> list[T]:
         for c, v in zip(changes, values, strict=True):
             c[f.name] = v
     return [replace(t, **c) for t, c in zip(trees, changes, strict=True)]
+
+
+def host_array(x: Any, dtype: Any = float) -> Any:
+    """Host data ``x`` (numbers, lists, NumPy) as a strongly typed device array of ``dtype`` (``float``: float64,
+    or float32 without x64), without a compiled program: in JAX 0.10 ``jnp.asarray`` of host data compiles one per
+    shape and dtype (~25 ms each in a new process, the first mission's scenario and set-up made 30 of them), while
+    ``device_put`` of a NumPy array copies it (0.3–2 ms)."""
+    return jax.device_put(np.asarray(x, dtype=jnp.result_type(dtype)))
 
 
 def strong(tree: T, dtype: Any = None) -> T:

@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from quadctl._jax import pytree_dataclass, ragged, small_sum
+from quadctl._jax import host_array, pytree_dataclass, ragged, small_sum
 from quadctl.errors import require
 
 
@@ -63,7 +63,7 @@ class StepWind:
 
     @staticmethod
     def none() -> StepWind:
-        return StepWind(t0=jnp.zeros(0), V=jnp.zeros((0, 3)))
+        return StepWind(t0=host_array(np.zeros(0)), V=host_array(np.zeros((0, 3))))
 
     @staticmethod
     def make(steps: Sequence[tuple[float, Any]]) -> StepWind:
@@ -126,11 +126,11 @@ class Turbulence:
         require(math.isfinite(axis_phase), "disturbances.turbulence.axis_phase", axis_phase, "must be finite [rad]")
         phase = p_[None, :] + axis_phase * np.arange(3)[:, None]
         return Turbulence(
-            a=jnp.asarray(np.tile(a_, (3, 1))),
-            f=jnp.asarray(np.tile(f_, (3, 1))),
-            phi=jnp.asarray(phase),
-            t_on=jnp.asarray(float(t_on)),
-            t_off=jnp.asarray(float(t_off)),
+            a=host_array(np.tile(a_, (3, 1))),
+            f=host_array(np.tile(f_, (3, 1))),
+            phi=host_array(phase),
+            t_on=host_array(float(t_on)),
+            t_off=host_array(float(t_off)),
         )
 
     @staticmethod
@@ -207,7 +207,12 @@ class Impacts:
 
     @staticmethod
     def none() -> Impacts:
-        return Impacts(t0=jnp.zeros(0), T=jnp.ones(0), torque=jnp.zeros((0, 3)), force=jnp.zeros((0, 3)))
+        return Impacts(
+            t0=host_array(np.zeros(0)),
+            T=host_array(np.ones(0)),
+            torque=host_array(np.zeros((0, 3))),
+            force=host_array(np.zeros((0, 3))),
+        )
 
     def __call__(self, t: Array) -> tuple[Array, Array]:
         shape = one_minus_cosine(t, self.t0, self.T)[:, None]

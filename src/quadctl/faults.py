@@ -59,7 +59,7 @@ import numpy as np
 from jax import Array
 
 from quadctl import model
-from quadctl._jax import merged, pytree_dataclass, ragged
+from quadctl._jax import host_array, merged, pytree_dataclass, ragged
 from quadctl.disturbances import Disturbances
 from quadctl.errors import ConfigError, require
 from quadctl.model import QuadrotorParams, State
@@ -187,14 +187,14 @@ class RotorFaults:
                 stuck_speed,
                 "must be a finite speed ≥ 0 rad/s (or None: hold the speed at onset)",
             )
-        f = lambda a: jnp.asarray(a, dtype=float)  # noqa: E731
+        f = host_array
         return RotorFaults(
             loss=f(loss_a),
             t_loss=f(_time(t_loss, "faults.rotors.t_loss")),
             omega_max=f(wmax),
             t_limit=f(_time(t_limit, "faults.rotors.t_limit")),
-            stuck=jnp.asarray(stuck_a),
-            stuck_hold=jnp.asarray(hold),
+            stuck=f(stuck_a, dtype=np.asarray(stuck_a).dtype),
+            stuck_hold=f(hold, dtype=bool),
             stuck_speed=f(speed),
             t_stuck=f(_time(t_stuck, "faults.rotors.t_stuck")),
         )
@@ -237,7 +237,9 @@ class PayloadChange:
     @staticmethod
     def none() -> PayloadChange:
         """No change (onset never)."""
-        return PayloadChange(t0=jnp.asarray(jnp.inf), m=jnp.asarray(1.0), J=jnp.eye(3), r_cm=jnp.zeros(3))
+        return PayloadChange(
+            t0=host_array(math.inf), m=host_array(1.0), J=host_array(np.eye(3)), r_cm=host_array(np.zeros(3))
+        )
 
     @staticmethod
     def point_mass(
@@ -285,7 +287,7 @@ class PayloadChange:
             mass,
             "leaves an inertia that is not positive definite (release less mass, or from another point)",
         )
-        f = lambda a: jnp.asarray(a, dtype=float)  # noqa: E731
+        f = host_array
         return PayloadChange(t0=f(t0), m=f(m1), J=f(J1), r_cm=f(c1))
 
     def apply(self, t: Array, p: QuadrotorParams, d: Disturbances) -> tuple[QuadrotorParams, Disturbances]:
@@ -395,12 +397,12 @@ class SensorFaults:
         require(st >= 0 and not math.isnan(st), "faults.sensors.stuck_t0", stuck_t0, "must be a time ≥ 0 s (or inf)")
         stuck = np.where(_channel_mask(stuck_channels, "faults.sensors.stuck_channels"), st, _INF)
         return SensorFaults(
-            delay=jnp.asarray(int(delay), dtype=jnp.int32),
-            rate_divider=jnp.asarray(int(rate_divider), dtype=jnp.int32),
-            dropout_t0=jnp.asarray(np.asarray(t0s, dtype=float).reshape(-1)),
-            dropout_t1=jnp.asarray(np.asarray(t1s, dtype=float).reshape(-1)),
-            dropout_mask=jnp.asarray(np.asarray(masks, dtype=bool).reshape(-1, 4)),
-            stuck_t0=jnp.asarray(stuck),
+            delay=host_array(int(delay), dtype=jnp.int32),
+            rate_divider=host_array(int(rate_divider), dtype=jnp.int32),
+            dropout_t0=host_array(np.asarray(t0s, dtype=float).reshape(-1)),
+            dropout_t1=host_array(np.asarray(t1s, dtype=float).reshape(-1)),
+            dropout_mask=host_array(np.asarray(masks, dtype=bool).reshape(-1, 4), dtype=bool),
+            stuck_t0=host_array(stuck),
             buffer=int(buffer),
         )
 

@@ -15,7 +15,7 @@ import numpy as np
 from jax import Array
 
 from quadctl import so3
-from quadctl._jax import pytree_dataclass, small_max, small_min
+from quadctl._jax import host_array, pytree_dataclass, small_max, small_min
 from quadctl.errors import NonPhysicalInertiaWarning, require
 
 #: Gravitational acceleration [m/s²].
@@ -145,7 +145,7 @@ def make_params(
         f"rotors cannot lift the vehicle: thrust/weight = {t_w:.3f}, need omega_max > "
         f"{np.sqrt(m * g / (4 * K_b)):.2f} rad/s",
     )
-    f = lambda x: jnp.asarray(x, dtype=float)  # noqa: E731
+    f = host_array
     return QuadrotorParams(
         m=f(m), J=f(J), K_b=f(K_b), K_d=f(K_d), l=f(l), omega_min=f(omega_min), omega_max=f(omega_max), g=f(g)
     )

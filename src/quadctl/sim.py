@@ -33,7 +33,7 @@ import numpy as np
 from jax import Array
 
 from quadctl import model, so3
-from quadctl._jax import all_finite, once, pytree_dataclass, small_norm, static, strong
+from quadctl._jax import all_finite, host_array, once, pytree_dataclass, small_norm, static, strong
 from quadctl.controllers.base import Controller
 from quadctl.disturbances import Disturbances, Forcing
 from quadctl.errors import ConfigError
@@ -481,6 +481,15 @@ def chunk_timing(timing: Timing, n: int) -> Timing:
 _init_jit = jax.jit(init_carry)
 
 
+def host_key(seed: int) -> Array:
+    """``jax.random.PRNGKey(seed)`` made on the host: the default threefry2x32 key is the seed's high and low 32 bits
+    (``PRNGKey`` compiles a small seeding program in every new process, bench/README); any other PRNG set-up gets
+    ``PRNGKey`` itself."""
+    if jax.config.jax_default_prng_impl != "threefry2x32" or jax.config.jax_enable_custom_prng:
+        return jax.random.PRNGKey(seed)
+    return host_array([(seed >> 32) & 0xFFFFFFFF, seed & 0xFFFFFFFF], dtype=jnp.uint32)
+
+
 def run(
     controller: Controller,
     plant: Plant,
@@ -496,7 +505,7 @@ def run(
     Returns the final carry and the records as NumPy arrays (pytrees of arrays with a leading time axis),
     truncated to the periods actually simulated (up to and including the one where the run ended).
     """
-    carry = _init_jit(controller, trajectory, x0, jax.random.PRNGKey(seed), plant)
+    carry = _init_jit(controller, trajectory, x0, host_key(seed), plant)
     # every chunk is chunk_seconds long, also the only one of a shorter run (its periods past the end change
     # nothing and are dropped): one compiled chunk per structure and rate, whatever the duration
     chunk = max(1, round(chunk_seconds / timing.control_dt))
@@ -518,4 +527,7 @@ def run(
     if bad.size:
         n_keep = int(bad[0]) + 1
     recs = jax.tree_util.tree_map(lambda a: a[:n_keep], recs)
-    return finished(carry), recs
+    status = int(carry.status)  # finished(carry), decided on the host (no program to compile for it)
+    return replace(
+        carry, status=host_array(ExitStatus.COMPLETED if status == ExitStatus.RUNNING else status, jnp.int32)
+    ), recs

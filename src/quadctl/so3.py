@@ -11,6 +11,7 @@ R³ → so(3) (the paper's eq (10) writes "SO(3)"), and ``vee`` is its inverse, 
 from __future__ import annotations
 
 import jax.numpy as jnp
+import numpy as np
 from jax import Array
 
 from quadctl._jax import small_max, small_sum
@@ -20,7 +21,7 @@ SMALL_ANGLE = 1e-4
 #: Above this angle [rad] the axis of :func:`log` is taken from the symmetric part of R.
 NEAR_PI_COS = -0.5
 
-_I3 = jnp.eye(3)
+_I3 = np.eye(3)  # a host constant: jnp.eye compiles five small programs at import
 
 
 def hat(w: Array) -> Array:

@@ -22,10 +22,11 @@ from dataclasses import replace
 from typing import Literal
 
 import jax.numpy as jnp
+import numpy as np
 from jax import Array
 
 from quadctl import model, so3
-from quadctl._jax import pytree_dataclass, small_norm, small_sum, static
+from quadctl._jax import host_array, pytree_dataclass, small_norm, small_sum, static
 from quadctl.controllers.base import (
     Command,
     attitude_from_thrust,
@@ -41,7 +42,7 @@ from quadctl.trajectory import Reference
 AttitudeError = Literal["log", "printed"]
 CommandFilter = Literal["geodesic", "linear"]
 
-_E3 = jnp.array([0.0, 0.0, 1.0])
+_E3 = np.array([0.0, 0.0, 1.0])  # a host constant: a module-level jnp array compiles a program at import
 #: Relative difference between requested and applied input above which an axis counts as saturated.
 SATURATION_TOL = 1e-6
 
@@ -96,7 +97,7 @@ class ADSCGains:
     @staticmethod
     def default() -> ADSCGains:
         """The values that fly the paper's scenarios (controller-spec §4)."""
-        f = lambda x: jnp.asarray(x, dtype=float)  # noqa: E731
+        f = host_array
         return ADSCGains(
             Lambda_p=f([1.5, 1.5, 2.0]),
             K_p=f([2.0, 2.0, 3.0]),

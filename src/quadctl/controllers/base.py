@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 from collections.abc import Callable
 from typing import Any, ClassVar, Protocol, TypeVar, runtime_checkable
 
@@ -40,7 +41,7 @@ from quadctl.trajectory import Reference
 #: Lower bound on the commanded vertical specific force, as a fraction of g (spec §3.1 safeguard).
 MIN_VERTICAL_ACCEL_G = 0.2
 #: Largest tilt of the commanded thrust direction [rad] (spec §3.1 safeguard, applied to all controllers).
-MAX_TILT = jnp.deg2rad(60.0)
+MAX_TILT = math.radians(60.0)
 
 
 @pytree_dataclass

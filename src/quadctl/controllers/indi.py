@@ -39,6 +39,7 @@ import math
 from typing import Any, ClassVar
 
 import jax.numpy as jnp
+import numpy as np
 from jax import Array
 
 from quadctl import model, so3
@@ -67,7 +68,7 @@ __all__ = [
     "shortest_error",
 ]
 
-_E3 = jnp.array([0.0, 0.0, 1.0])
+_E3 = np.array([0.0, 0.0, 1.0])  # a host constant: a module-level jnp array compiles a program at import
 
 
 @pytree_dataclass

@@ -27,6 +27,7 @@ from __future__ import annotations
 from typing import Any, ClassVar
 
 import jax.numpy as jnp
+import numpy as np
 from jax import Array
 
 from quadctl import model
@@ -39,7 +40,7 @@ from quadctl.trajectory import Reference
 
 __all__ = ["L1Lee", "L1LeeGains", "L1LeeState", "l1_adaptation", "l1_predictor_rate"]
 
-_E3 = jnp.array([0.0, 0.0, 1.0])
+_E3 = np.array([0.0, 0.0, 1.0])  # a host constant: a module-level jnp array compiles a program at import
 #: Lee fields of :class:`L1LeeGains` (the baseline's gains, same names and units as :class:`LeeGains`).
 _LEE_FIELDS = ("k_x", "k_v", "k_R", "k_Omega", "tau_Omega_d")
 

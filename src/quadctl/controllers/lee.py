@@ -21,6 +21,7 @@ from __future__ import annotations
 from typing import ClassVar
 
 import jax.numpy as jnp
+import numpy as np
 from jax import Array
 
 from quadctl import model, so3
@@ -45,7 +46,7 @@ PUBLISHED_MASS = 4.34
 #: Inertia diagonal [kg m²] of that vehicle (Lee et al. 2010, numerical example).
 PUBLISHED_INERTIA = (0.0820, 0.0845, 0.1377)
 
-_E3 = jnp.array([0.0, 0.0, 1.0])
+_E3 = np.array([0.0, 0.0, 1.0])  # a host constant: a module-level jnp array compiles a program at import
 
 
 @pytree_dataclass

@@ -32,6 +32,7 @@ from __future__ import annotations
 from dataclasses import replace
 
 import jax.numpy as jnp
+import numpy as np
 from jax import Array
 
 from quadctl import model, so3
@@ -74,7 +75,7 @@ _SAT_TOL = 1e-9
 #: Relative excess below which a mixer input counts as unsaturated (|u_req − u_applied| ≤ tol·(1 + |u_req|)).
 _MIX_RTOL = 1e-6
 
-_E3 = jnp.array([0.0, 0.0, 1.0])
+_E3 = np.array([0.0, 0.0, 1.0])  # a host constant: a module-level jnp array compiles a program at import
 
 
 @pytree_dataclass

@@ -40,7 +40,7 @@ __all__ = [
     "unit",
 ]
 
-E3 = jnp.array([0.0, 0.0, 1.0])
+E3 = np.array([0.0, 0.0, 1.0])  # a host constant: a module-level jnp array compiles a program at import
 
 #: Default world magnetic field [µT] (world x east, y north, z up): 50 µT at 60° inclination, pointing north and
 #: down (mid-latitude northern hemisphere): the ``mag_ref`` of a filter built outside a scenario. A scenario's

@@ -77,10 +77,12 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
 from quadctl import errors, model, sim, so3
+from quadctl._jax import host_array
 from quadctl.disturbances import Disturbances, Gusts, Impacts, StepWind, TorqueDisturbance, Turbulence
 from quadctl.errors import ConfigError, catching_warnings, read_user_text
 from quadctl.faults import Faults, PayloadChange, RotorFaults, SensorFaults
@@ -344,7 +346,8 @@ def compile_scenario(spec: ScenarioSpec, source: Path | None = None) -> Scenario
         suite=suite,
         estimator=estimator,
     )
-    hover_speed = model.hover_speed(nominal if attitude_only else true)
+    # on the host's copy of the parameters: on device arrays each operation would compile a small program
+    hover_speed = model.hover_speed(jax.tree_util.tree_map(np.asarray, nominal if attitude_only else true))
     x0 = _initial_state(spec, trajectory, hover_speed)
     phases = tuple(
         (n, min(t0, spec.duration), min(t1, spec.duration))
@@ -393,7 +396,7 @@ def _require_onsets_in_run(spec: ScenarioSpec) -> None:
 
 
 def _arr(x: Any) -> jnp.ndarray:
-    return jnp.asarray(np.asarray(x, dtype=float))
+    return host_array(x)
 
 
 def _disturbances(d: DisturbancesSection, duration: float) -> Disturbances:
@@ -596,5 +599,6 @@ def _initial_state(spec: ScenarioSpec, trajectory: Trajectory, hover_speed: Any)
         roll, pitch, yaw = np.radians(ini.euler_deg)
         R0 = so3.from_euler_zyx(_arr(roll), _arr(pitch), _arr(yaw))
     else:
-        R0 = jnp.eye(3)
-    return State(p=_arr(p0), v=_arr(ini.velocity), R=R0, omega=_arr(ini.omega), Omega=jnp.full(4, hover_speed))
+        R0 = _arr(np.eye(3))
+    Omega = _arr(np.full(4, np.asarray(hover_speed)))
+    return State(p=_arr(p0), v=_arr(ini.velocity), R=R0, omega=_arr(ini.omega), Omega=Omega)

@@ -24,7 +24,7 @@ import numpy as np
 from jax import Array
 
 from quadctl import frames
-from quadctl._jax import pytree_dataclass, static
+from quadctl._jax import host_array, pytree_dataclass, static
 from quadctl.errors import ConfigError, require
 from quadctl.sensors.presets import PARTS, TriadSpec
 from quadctl.sensors.triad import Triad, TriadState
@@ -39,7 +39,7 @@ def magnetic_field(strength: float = 50.0, inclination_deg: float = 60.0, declin
     """World magnetic field [µT]: horizontal part at ``declination_deg`` from the world x axis (counter-clockwise
     about z, as yaw), dipping ``inclination_deg`` below the horizon: B (cos I cos D, cos I sin D, −sin I)."""
     i, d = math.radians(inclination_deg), math.radians(declination_deg)
-    return jnp.asarray([math.cos(i) * math.cos(d), math.cos(i) * math.sin(d), -math.sin(i)]) * strength
+    return host_array(np.array([math.cos(i) * math.cos(d), math.cos(i) * math.sin(d), -math.sin(i)]) * strength)
 
 
 @dataclass(frozen=True)

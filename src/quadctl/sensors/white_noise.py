@@ -18,7 +18,7 @@ import numpy as np
 from jax import Array
 
 from quadctl import frames, so3
-from quadctl._jax import pytree_dataclass, static
+from quadctl._jax import host_array, pytree_dataclass, static
 from quadctl.errors import require
 from quadctl.model import State
 
@@ -98,7 +98,7 @@ class Sensors:
             bias_R,
             "must be a rotation vector with norm ≤ π rad",
         )
-        f = lambda x: jnp.asarray(x, dtype=float)  # noqa: E731
+        f = host_array
         noisy = any(float(v) != 0.0 for v in (sigma_p, sigma_v, sigma_R, sigma_gyro))
         biased = any(bool(np.any(vecs[k] != 0.0)) for k in ("bias_p", "bias_v", "bias_R"))
         return Sensors(
