@@ -26,10 +26,10 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-import jax.numpy as jnp
 import numpy as np
 
 from quadctl import model, so3
+from quadctl._jax import host_array
 from quadctl.errors import ConfigError
 
 __all__ = [
@@ -279,7 +279,7 @@ def quadctl_rotors() -> tuple[Rotor, ...]:
 
 def _unit_params() -> model.QuadrotorParams:
     """A parameter set with arm length 1 (only the allocation's geometry and signs are read from it)."""
-    f = lambda x: jnp.asarray(x, dtype=float)  # noqa: E731
+    f = host_array
     return model.QuadrotorParams(
         m=f(1.0), J=f(np.eye(3)), K_b=f(1.0), K_d=f(0.1), l=f(1.0), omega_min=f(0.0), omega_max=f(10.0), g=f(model.G)
     )

@@ -23,7 +23,7 @@ import numpy as np
 from jax import Array
 
 from quadctl import so3
-from quadctl._jax import pytree_dataclass
+from quadctl._jax import host_array, pytree_dataclass
 from quadctl.model import State
 
 
@@ -43,7 +43,7 @@ class Gimbal:
 
     @staticmethod
     def paper() -> Gimbal:
-        f = lambda x: jnp.asarray(x, dtype=float)  # noqa: E731
+        f = host_array
         return Gimbal(
             r_g=f([0.0, 0.0, -0.02]),
             mass=f(1.0),

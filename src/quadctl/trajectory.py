@@ -13,7 +13,7 @@ import jax.numpy as jnp
 from jax import Array
 
 from quadctl import so3
-from quadctl._jax import pytree_dataclass, static
+from quadctl._jax import host_array, pytree_dataclass, static
 
 
 @pytree_dataclass
@@ -84,7 +84,7 @@ class Mission:
 
     @staticmethod
     def paper() -> Mission:
-        f = lambda x: jnp.asarray(x, dtype=float)  # noqa: E731
+        f = host_array
         return Mission(
             altitude=f(5.0),
             t_takeoff=f(1.0),
@@ -183,7 +183,7 @@ class AttitudePulses:
     @staticmethod
     def table4(A: float, duration: float = 24.5) -> AttitudePulses:
         """Roll ±A every 2 s from 0.5 s, yaw ±A every 4 s from 1.5 s, no pitch (spec §5.2)."""
-        f = lambda x: jnp.asarray(x, dtype=float)  # noqa: E731
+        f = host_array
         return AttitudePulses(
             amplitude=f([A, 0.0, A]),
             half_period=f([2.0, 1.0, 4.0]),

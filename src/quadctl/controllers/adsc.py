@@ -126,7 +126,7 @@ class ADSCGains:
     def testbed() -> ADSCGains:
         """The 3-DOF testbed at 100 Hz (l = 0.3 m): K_R = (6, 6, 3), K_ω = (20, 20, 10), τ_R = 0.05,
         τ_ω = 0.02, γ_ω = 20 (controller-spec §4)."""
-        f = lambda x: jnp.asarray(x, dtype=float)  # noqa: E731
+        f = host_array
         return replace(
             ADSCGains.default(),
             K_R=f([6.0, 6.0, 3.0]),

@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from quadctl import batch, model, sim
+from quadctl._jax import host_array
 from quadctl.controllers.registry import make_controller
 from quadctl.disturbances import Gusts, Impacts, StepWind
 from quadctl.errors import NonPhysicalInertiaWarning, catching_warnings
@@ -234,7 +235,7 @@ def _matrix_setup() -> tuple[QuadrotorParams, Any, Any, Any, State]:
         params = QuadrotorParams.paper()
     plant = sim.Plant.ideal(params)
     plant = replace(plant, dist=replace(plant.dist, C_DA=jnp.array([0.08, 0.08, 0.12])))
-    f = lambda x: jnp.asarray(x, dtype=float)  # noqa: E731
+    f = host_array
     traj = Mission(
         altitude=f(5.0),
         t_takeoff=f(-10.0),

@@ -453,7 +453,7 @@ def _disturbances(d: DisturbancesSection, duration: float) -> Disturbances:
 def _gimbal(gb: GimbalSection | None) -> Gimbal | None:
     if gb is None or not gb.enabled:
         return None
-    f = lambda x: jnp.asarray(x, dtype=float)  # noqa: E731
+    f = host_array
     return Gimbal(
         r_g=f([0.0, 0.0, -gb.com_below_pivot]),
         mass=f(gb.mass),

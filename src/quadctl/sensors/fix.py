@@ -18,7 +18,7 @@ import jax.scipy.stats as jstats
 import numpy as np
 from jax import Array
 
-from quadctl._jax import pytree_dataclass, static
+from quadctl._jax import host_array, pytree_dataclass, static
 from quadctl.errors import ConfigError, require
 from quadctl.model import State
 from quadctl.sensors.triad import new_sample
@@ -79,7 +79,7 @@ class PositionFix:
             if a is None or a.shape != (3,) or not np.all(np.isfinite(a)) or np.any(a < 0):
                 raise ConfigError(f"sensors.fix.{name}", s, "must be a number ≥ 0 or 3 of them")
             sig.append(a)
-        f = lambda x: jnp.asarray(x, dtype=float)  # noqa: E731
+        f = host_array
         return PositionFix(
             rate=f(rate),
             delay=jnp.asarray(d, dtype=jnp.int32),

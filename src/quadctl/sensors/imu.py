@@ -158,7 +158,7 @@ def _misaligned(scale: np.ndarray, mis_deg: np.ndarray) -> np.ndarray:
 
 
 def _triad(arrs: dict[str, np.ndarray], bias: np.ndarray, M: np.ndarray) -> Triad:
-    f = lambda x: jnp.asarray(x, dtype=float)  # noqa: E731
+    f = host_array
     return Triad(
         density=f(arrs["density"]),
         bias=f(bias),

@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from quadctl._jax import pytree_dataclass
+from quadctl._jax import host_array, pytree_dataclass
 from quadctl.errors import require
 
 __all__ = ["Vibration", "VibrationState"]
@@ -47,7 +47,7 @@ class Vibration:
         )
         require(math.isfinite(bandwidth) and bandwidth > 0, "sensors.vibration.bandwidth", bandwidth, "must be > 0 Hz")
         require(isinstance(blades, int) and blades >= 1, "sensors.vibration.blades", blades, "must be an integer ≥ 1")
-        f = lambda x: jnp.asarray(x, dtype=float)  # noqa: E731
+        f = host_array
         return Vibration(amplitude=f(a), bandwidth=f(bandwidth), blades=f(blades))
 
     def init(self) -> VibrationState:
