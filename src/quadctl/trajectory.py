@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import Array
 
 from quadctl import so3
@@ -109,16 +110,17 @@ class Mission:
         return self.t_landing + self.altitude / self.v_landing + self.blend
 
     def phases(self) -> list[tuple[str, float, float]]:
-        """(name, start, end) of each phase, for per-phase metrics."""
-        f = float
+        """(name, start, end) of each phase, for per-phase metrics (on the host: on device arrays each sum would
+        compile a small program)."""
+        f, m = float, jax.tree_util.tree_map(np.asarray, self)
         return [
-            ("ground", 0.0, f(self.t_takeoff)),
-            ("takeoff", f(self.t_takeoff), f(self.t_takeoff_end())),
-            ("hover", f(self.t_takeoff_end()), f(self.t_path)),
-            ("path", f(self.t_path), f(self.t_path_end)),
-            ("hover2", f(self.t_path_end), f(self.t_landing)),
-            ("landing", f(self.t_landing), f(self.t_landing_end())),
-            ("post", f(self.t_landing_end()), f(self.duration)),
+            ("ground", 0.0, f(m.t_takeoff)),
+            ("takeoff", f(m.t_takeoff), f(m.t_takeoff_end())),
+            ("hover", f(m.t_takeoff_end()), f(m.t_path)),
+            ("path", f(m.t_path), f(m.t_path_end)),
+            ("hover2", f(m.t_path_end), f(m.t_landing)),
+            ("landing", f(m.t_landing), f(m.t_landing_end())),
+            ("post", f(m.t_landing_end()), f(m.duration)),
         ]
 
     def position(self, t: Array) -> Array:
