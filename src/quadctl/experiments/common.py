@@ -387,9 +387,9 @@ def side_by_side(
     cold quick Table 4 and testbed took 113 s in turn and 76 s side by side (bench/README). Results do not depend
     on the order: every run is a pure function of its inputs.
 
-    A job that raises calls ``on_error`` (:meth:`RunBar.cancel` stops the others at their next run) and its
-    exception is raised here once every thread has stopped; so is an interrupt of the waiting thread (the workers
-    are daemons: an exiting interpreter does not wait for them).
+    A job that raises calls ``on_error`` (:meth:`RunBar.cancel` stops the others at their next run), and its
+    exception is raised here once every thread has stopped. An interrupt of the waiting thread calls ``on_error``
+    and is raised at once: the workers are daemons, so an exiting interpreter does not wait for them.
     """
     n = min(len(jobs), workers or available_cores())
     if n <= 1:
