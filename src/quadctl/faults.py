@@ -193,7 +193,7 @@ class RotorFaults:
             t_loss=f(_time(t_loss, "faults.rotors.t_loss")),
             omega_max=f(wmax),
             t_limit=f(_time(t_limit, "faults.rotors.t_limit")),
-            stuck=f(stuck_a, dtype=np.asarray(stuck_a).dtype),
+            stuck=f(stuck_a, dtype=bool),
             stuck_hold=f(hold, dtype=bool),
             stuck_speed=f(speed),
             t_stuck=f(_time(t_stuck, "faults.rotors.t_stuck")),

@@ -176,30 +176,32 @@ def reproduce(
     with warnings.catch_warnings():
         # the paper's I_zz = 0.1 violates the triangle inequality; every shipped scenario keeps it (spec §1.6)
         warnings.filterwarnings("ignore", category=NonPhysicalInertiaWarning)
+
+        def position() -> tuple[Any, ...]:  # the mission, its tuned twin and its estimated twins
+            mission = run_mission(seed, quick, bar, gains=files_in) if "mission" in todo else None
+            tuned_mission = (
+                run_tuned_mission(mission, seed, quick, bar, gains=files_in) if mission is not None else None
+            )
+            return mission, tuned_mission, run_estimated(mission, None, None, seed, quick, bar)
+
+        def attitude() -> tuple[Any, ...]:  # Table 4, its tuned twin, the testbed and their estimated twins
+            table = t4.run_table4(seed, quick, bar, gains=files_in) if "table4" in todo else None
+            tuned = run_tuned_table4(table, seed, quick, bar) if table is not None else None
+            testbed = run_testbed(seed, quick, bar, gains=files_in) if "testbed" in todo else None
+            return table, tuned, testbed, run_estimated(None, table, testbed, seed, quick, bar)
+
+        # the two groups share no program: side by side, one compiles while the other compiles or flies
+        groups = [position, attitude]
+        threads = min(len(groups), workers or available_cores())
         bar = RunBar(
             sum(n_runs[k] for k in todo),
             enabled=progress,
             compiles=programs(todo) if progress else 0,
-            workers=min(2, workers or available_cores()),
+            workers=threads,
         )
         try:
-
-            def position() -> tuple[Any, ...]:  # the mission, its tuned twin and its estimated twins
-                mission = run_mission(seed, quick, bar, gains=files_in) if "mission" in todo else None
-                tuned_mission = (
-                    run_tuned_mission(mission, seed, quick, bar, gains=files_in) if mission is not None else None
-                )
-                return mission, tuned_mission, run_estimated(mission, None, None, seed, quick, bar)
-
-            def attitude() -> tuple[Any, ...]:  # Table 4, its tuned twin, the testbed and their estimated twins
-                table = t4.run_table4(seed, quick, bar, gains=files_in) if "table4" in todo else None
-                tuned = run_tuned_table4(table, seed, quick, bar) if table is not None else None
-                testbed = run_testbed(seed, quick, bar, gains=files_in) if "testbed" in todo else None
-                return table, tuned, testbed, run_estimated(None, table, testbed, seed, quick, bar)
-
-            # the two groups share no program: side by side, one compiles while the other compiles or flies
             (mission, tuned_mission, est_p), (table, tuned, testbed, est_a) = side_by_side(
-                [position, attitude], workers, on_error=bar.cancel
+                groups, threads, on_error=bar.cancel
             )
             estimated = est_p.merged(est_a)
         finally:
